@@ -22,6 +22,8 @@ class Scenario:
     validated channel tables, e.g. ``{"model": "bounded", "tau": 2, "T": 3}``; a missing
     channel is ``{"model": "none"}`` (perfect). ``raw`` is the validated TOML dict (after
     overrides, without defaults filled in); ``source`` is the built-in name or the file path.
+    ``dt`` is the sampling period in seconds when known (set by the Python builders in
+    :mod:`lossympc.scenarios.build`; a TOML scenario has no key for it, so it is ``None``).
     """
 
     name: str
@@ -55,6 +57,7 @@ class Scenario:
     raw: dict[str, Any]
     source: str
     erpi_tau: int | None = None
+    dt: float | None = None
 
     @property
     def sets(self) -> dict[str, Polytope | None]:
