@@ -1,5 +1,6 @@
 """Scenarios: the TOML schema, validation, built-in scenarios and ``--set`` overrides."""
 
+from lossympc.scenarios.build import scenario_data, scenario_from_arrays, scenario_from_statespace
 from lossympc.scenarios.loader import (
     apply_overrides,
     builtin_names,
@@ -24,4 +25,7 @@ __all__ = [
     "load_scenario_data",
     "parse_override",
     "parse_scenario",
+    "scenario_data",
+    "scenario_from_arrays",
+    "scenario_from_statespace",
 ]
