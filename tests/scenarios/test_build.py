@@ -224,3 +224,24 @@ def test_bad_input_names_the_argument(change, names):
 def test_zero_d_accepted():
     sc = scenario_from_arrays(**tube4_args(C=np.eye(4)[:2], D=np.zeros((2, 2))))
     assert sc.p == 2
+
+
+def test_typed_channel_spec_with_design_bounds():
+    """The README's probabilistic link with design bounds, as a typed ChannelSpec and as a
+    dict, reaches the dropout design as the bounded (2, 3) link (runs once the typed
+    channel specification, lossympc.network.spec, is on the branch)."""
+    spec = pytest.importorskip("lossympc.network.spec")
+    from lossympc.control.design import channel_bounds, design_from_scenario
+
+    table = {"model": "bernoulli", "p": 0.2, "tau": 2, "T": 3}
+    a = ch2_args()
+    K, _ = dlqr(a["A"], a["B"], np.eye(2), np.array([[1e-4]]))
+    L = dual_gain(a["A"], a["C"], np.eye(2), 100.0 * np.eye(1))
+    sc = scenario_from_arrays(
+        **ch2_args(sensor=spec.ChannelSpec.parse(table, "sensor"), actuator=table, K=K, L=L)
+    )
+    assert sc.sensor == table and sc.actuator == table
+    assert channel_bounds(sc.sensor, "sensor") == channel_bounds(sc.actuator, "actuator") == (2, 3)
+    design = design_from_scenario(sc)
+    assert design.info["sensor_bounds"] == design.info["actuator_bounds"] == [2, 3]
+    assert all(s.certificate.passed for s in design.sets.values())
