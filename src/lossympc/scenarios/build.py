@@ -197,7 +197,7 @@ def _channel(value: Any, arg: str, source: str) -> dict[str, Any]:
             arg,
             f"expected a channel, got {type(value).__name__}",
             'give a dict like {"model": "bounded", "tau": 2, "T": 3} or an object with a '
-            "to_table() method (e.g. lossympc.network ChannelSpec)",
+            "to_table() method (e.g. lossympc.network.spec.ChannelSpec)",
             source,
         )
     return _plain(value)
@@ -285,7 +285,12 @@ def scenario_data(
         if d.size and "C" in conv and "B" in conv:
             want = (len(conv["C"]), len(conv["B"][0]))
             if d.ndim == 2 and d.shape != want:
-                raise _err("D", f"has shape {d.shape} but C and B give {want}", "fix D", source)
+                raise _err(
+                    "D",
+                    f"has shape {d.shape} but C and B give {want}",
+                    "give D one row per output and one column per input, or None",
+                    source,
+                )
     for arg in ("K", "L"):
         if arg in conv:
             conv[arg] = from_convention(conv[arg], convention).tolist()
