@@ -3,12 +3,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean browser
+.PHONY: run test lint bench clean browser docs
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,rotorpy,control]'
+	$(BIN)/pip install --quiet -e '.[test,rotorpy,control,docs]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -22,8 +22,13 @@ browser:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
 	  >/dev/null; } || echo "chromium unavailable: the browser test will be skipped"
 
+# the documentation site into site/, every warning an error (tutorials run in pytest)
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+
 test: $(STAMP) browser
 	$(BIN)/ruff check src tests benchmarks
+	$(MAKE) --no-print-directory docs
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
@@ -35,4 +40,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_campaign.py --out out/bench_campaign.json
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf $(VENV) out site
