@@ -3,6 +3,14 @@ site_description: Model predictive control over lossy networks, with certified i
 docs_dir: docs
 site_dir: site
 strict: true
+# links to page.html, so that site/index.html reads offline from the file system too
+use_directory_urls: false
+# broken links and anchors are warnings, hence errors under strict
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
 # docs/_hooks holds the build's generators (CLI reference, dropout figure), not pages
 exclude_docs: |
   _hooks/
@@ -28,8 +36,6 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
-  - pymdownx.arithmatex:
-      generic: true
   - pymdownx.details
   - pymdownx.highlight
   - pymdownx.superfences
@@ -42,6 +48,9 @@ plugins:
         python:
           paths: [src]
           options:
+            # Sphinx roles (:func:`...`) of the docstrings as links (docs/_hooks/sphinx_roles.py)
+            extensions:
+              - docs/_hooks/sphinx_roles.py
             docstring_style: numpy
             # the docstrings of most modules are prose, not numpydoc sections yet: render
             # them as they are, without warnings for what they do not document
@@ -75,7 +84,3 @@ nav:
           - Scenarios: api/scenarios.md
           - Simulation: api/sim.md
       - Decisions: decisions.md
-
-extra_javascript:
-  - javascripts/mathjax.js
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js

@@ -24,8 +24,8 @@ _SRC = str(Path(__file__).resolve().parents[2] / "src")
 if _SRC not in sys.path:
     sys.path.insert(0, _SRC)
 
-#: Width of the rendered ``--help`` text (argparse reads ``COLUMNS``).
-HELP_COLUMNS = 88
+#: Width of the rendered ``--help`` text (argparse reads ``COLUMNS``); fits the page column.
+HELP_COLUMNS = 76
 
 #: The pattern drawn on the concepts page: 1 = received, 0 = dropped. Its tight bounds are
 #: (tau, T) = (2, 3): the shortest received run followed by a dropout has 2 packets, the
@@ -138,6 +138,7 @@ def dropout_pattern_svg(pattern: Sequence[int] = FIGURE_PATTERN) -> str:
         x1 = x0 + length * (cell + gap) - gap
         colour = "#1b4f72" if name == "tau" else "#c0392b"
         label = ("τ = " if name == "tau" else "T = ") + str(length)
+        x0, x1 = x0 + 2, x1 - 2  # a gap between brackets of neighbouring runs
         out.append(f'<path d="M{x0} {y} v8 H{x1} v-8" fill="none" stroke="{colour}" '
                    'stroke-width="2"/>')
         out.append(f'<text x="{(x0 + x1) / 2}" y="{y + 26}" text-anchor="middle" '

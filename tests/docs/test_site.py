@@ -95,15 +95,34 @@ def test_site_builds_strict_with_the_api(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     for page, objects in API.items():
-        html = (tmp_path / page / "index.html").read_text(encoding="utf-8")
+        html = (tmp_path / f"{page}.html").read_text(encoding="utf-8")
         for obj, params in objects.items():
             assert f'id="{obj}"' in html, f"{obj} is not on {page}"
             signature = html.split(f'id="{obj}"', 1)[1][:20000]
             for p in params:
                 assert re.search(rf">{re.escape(p)}</span>", signature), f"{obj}: no {p}"
-    concepts = (tmp_path / "concepts" / "index.html").read_text(encoding="utf-8")
+    concepts = (tmp_path / "concepts.html").read_text(encoding="utf-8")
     assert "<svg" in concepts and "τ = 2" in concepts
-    cli = (tmp_path / "cli" / "index.html").read_text(encoding="utf-8")
+    cli = (tmp_path / "cli.html").read_text(encoding="utf-8")
     assert "lossympc simulate" in cli and "--scheduler" in cli
     for name in ("own-system", "lossy-link", "campaign", "quadrotor"):
-        assert (tmp_path / "tutorials" / name / "index.html").is_file()
+        assert (tmp_path / "tutorials" / f"{name}.html").is_file()
+
+
+def test_sphinx_roles_become_optional_cross_references():
+    from types import SimpleNamespace
+
+    import sphinx_roles
+
+    module = SimpleNamespace(is_class=False, is_module=True, parent=None,
+                             members={"helper": 1}, path="pkg.mod")
+    func = SimpleNamespace(is_class=False, is_module=False, parent=module, members={},
+                           path="pkg.mod.f")
+    text = "See :func:`~pkg.other.g`, :class:`helper` and :meth:`x.y.z()`; `plain` stays."
+    out = sphinx_roles.rewrite(text, func)
+    assert out == (
+        'See <autoref identifier="pkg.other.g" optional><code>g</code></autoref>, '
+        '<autoref identifier="pkg.mod.helper" optional><code>helper</code></autoref> and '
+        '<autoref identifier="x.y.z" optional><code>x.y.z()</code></autoref>; `plain` stays.'
+    )
+    assert sphinx_roles.rewrite(":func:`unknown`", func).count('identifier="unknown"') == 1

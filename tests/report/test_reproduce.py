@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 import shutil
 import subprocess
@@ -14,10 +16,31 @@ from lossympc.report.html import Claim, Report
 
 
 @pytest.fixture(scope="module")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """The report folder of ``lossympc reproduce --quick`` and what it printed on stderr."""
     out = tmp_path_factory.mktemp("report")
-    assert main(["reproduce", "--quick", "--out", str(out)]) == 0
-    return out
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["reproduce", "--quick", "--out", str(out)]) == 0
+    return out, err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def quick_report(quick_run: tuple[Path, str]) -> Path:
+    return quick_run[0]
+
+
+def test_reproduce_announces_each_part_with_its_time(quick_run: tuple[Path, str]) -> None:
+    lines = quick_run[1].splitlines()
+    for i, part in enumerate(("ch2", "ch3", "campaigns"), 1):
+        start = [k for k, x in enumerate(lines) if x.startswith(f"reproduce: [{i}/3] {part}: ")]
+        end = [k for k, x in enumerate(lines)
+               if re.fullmatch(rf"reproduce: \[{i}/3\] {part} done in [0-9.]+ s|"
+                               rf"reproduce: \[{i}/3\] {part} done in \d+ min \d+ s", x)]
+        steps = [x for x in lines if re.match(rf"reproduce: +{part}: .* done \(", x)]
+        assert len(start) == 1 and len(end) == 1 and start[0] < end[0], (part, lines)
+        assert steps, f"{part} reported no step"
+    assert re.match(r"reproduce: 3 parts done in ", lines[-1]), lines[-1]
 
 
 def test_report_has_every_figure_and_table(quick_report: Path) -> None:

@@ -16,6 +16,7 @@ Three experiments on ``thesis-ch2`` (none of them in the thesis, which shows sin
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .html import Claim, Report
+from .progress import quiet
 
 
 @dataclass(frozen=True)
@@ -51,10 +53,14 @@ def _matrix(M: np.ndarray) -> str:
 
 
 def run_campaigns(
-    out_dir: str | Path, report: Report, cfg: CampaignsConfig = FULL
+    out_dir: str | Path, report: Report, cfg: CampaignsConfig = FULL, *,
+    log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Run the three experiments into ``out_dir/campaigns``, add the section to ``report``
-    (figures copied under ``out_dir/figures``). Returns the measured numbers."""
+    (figures copied under ``out_dir/figures``). Returns the measured numbers. ``log`` is
+    called with a short line as each experiment finishes (``lossympc reproduce`` prints
+    them)."""
+    log = log or quiet
     from ..network.risk import smallest_design_bounds, violation_probability
     from ..sim.campaign import load_problem, run_campaign
     from ..sim.results import violation_counts
@@ -78,6 +84,7 @@ def run_campaigns(
     problem = load_problem("thesis-ch2")
     design = problem.design()
     res = run_campaign(problem, design, work / "large", cfg.episodes, 0, workers=cfg.workers)
+    log(f"campaign of {cfg.episodes} episodes done ({res.where})")
     bad = {f"episodes: {k}": v for k, v in violation_counts(res.summary).items()}
     rate = cfg.episodes / max(res.seconds, 1e-9)
     results["large"] = {"episodes": cfg.episodes, "seconds": res.seconds,
@@ -109,6 +116,7 @@ def run_campaigns(
     ]
     table = run_sweep("thesis-ch2", grids, cfg.sweep_episodes, work / "sweep",
                       overrides=overrides, workers=cfg.workers, progress=False)  # fmt: skip
+    log(f"sweep of {len(table)} dropout-bound points done")
     figs = []
     for metric in ("violation_fraction", "mean_cost"):
         src = work / "sweep" / f"sweep_{metric}.png"
@@ -174,6 +182,7 @@ def run_campaigns(
     rproblem = load_problem("thesis-ch2", [f"network.sensor={spec}", f"network.actuator={spec}"])
     rres = run_campaign(rproblem, None, work / "risk", cfg.risk_episodes, 0,
                         workers=cfg.workers)  # fmt: skip
+    log(f"risk campaign of {cfg.risk_episodes} episodes done")
     risk = rres.risk
     exact = violation_probability({"model": "bernoulli", "p": p}, horizon, 1, 3)
     rows = []

@@ -10,6 +10,7 @@ the same disturbances.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from ..control.design import design_from_scenario
 from ..scenarios import load_scenario
 from ..sim.linear import EpisodeRunner, simulate
 from .html import Claim, Report
+from .progress import quiet
 
 
 @dataclass(frozen=True)
@@ -39,9 +41,12 @@ def _fmt_matrix(M: np.ndarray) -> str:
     return json.dumps(np.round(np.asarray(M, float), 5).tolist())
 
 
-def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config()) -> dict[str, Any]:
+def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *,
+            log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the chapter 2 experiments, write figures under ``out_dir/figures`` and add the
-    section to ``report``. Returns the measured numbers."""
+    section to ``report``. Returns the measured numbers. ``log`` is called with a short line
+    as each step finishes (``lossympc reproduce`` prints them)."""
+    log = log or quiet
     import matplotlib
 
     matplotlib.use("Agg")
@@ -57,10 +62,12 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config()) -
         [f"design.K={_fmt_matrix(K)}", f"design.L={_fmt_matrix(L)}"],
     )
     design_b = design_from_scenario(sc_b)
+    log("designs of Group A and Group B done")
     ds_a, sum_a = simulate(sc_a, cfg.episodes, cfg.seed, design=design_a)
     ds_b, sum_b = simulate(sc_b, cfg.episodes, cfg.seed, design=design_b)
     ep_a = EpisodeRunner(sc_a, design_a).run(cfg.seed, cfg.figure_episode)
     ep_b = EpisodeRunner(sc_b, design_b).run(cfg.seed, cfg.figure_episode)
+    log(f"{cfg.episodes} episodes per group done")
 
     figs = []
     # Figure 2.3: GRPI set O, E, and the estimation error trajectory

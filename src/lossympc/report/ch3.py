@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +46,7 @@ from ..models.wind import DEFAULT_FREQUENCY_RANGE, DEFAULT_N_SINES
 from ..scenarios import load_scenario
 from ..sim.quadrotor_scenario import run_quadrotor_scenario
 from .html import Claim, Report
+from .progress import quiet
 
 __all__ = ["FULL", "QUICK", "THESIS_K", "Ch3Config", "run_ch3"]
 
@@ -762,9 +763,12 @@ def _claims(runs: list[_Run], bis: dict[str, Any], gains: dict[str, Any],
 
 
 # ----------------------------------------------------------------------------- entry point
-def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL) -> dict[str, Any]:
+def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL, *,
+            log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the chapter 3 experiments, write figures under ``out_dir/figures`` and add the
-    section to ``report``.  Returns the measured numbers (JSON-friendly)."""
+    section to ``report``.  Returns the measured numbers (JSON-friendly).  ``log`` is called
+    with a short line as each step finishes (``lossympc reproduce`` prints them)."""
+    log = log or quiet
     import matplotlib
 
     matplotlib.use("Agg")
@@ -783,11 +787,13 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL) -> dict[
             runs.append(_run("thesis-ch3-regulation", "regulation", s, b, 1,
                              cfg.regulation_duration, cfg.overrides))  # fmt: skip
     timings["regulation"] = time.perf_counter() - t0
+    log(f"regulation: {len(runs)} flights done")
     t0 = time.perf_counter()
     bis = _bisect(cfg) if "tube" in cfg.schemes else {
         "largest_feasible": math.nan, "smallest_infeasible": math.nan, "evaluations": [],
         "duration": 0.0, "tol": cfg.bisect_tol}  # fmt: skip
     timings["bisection"] = time.perf_counter() - t0
+    log("bisection of the largest feasible wind bound done")
     t0 = time.perf_counter()
     for ratio in cfg.tracking_ratios:
         for s in cfg.schemes:
@@ -798,6 +804,7 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL) -> dict[
                          cfg.diagnostic_duration,
                          ("simulation.attitude=perfect", *cfg.overrides)))  # fmt: skip
     timings["tracking"] = time.perf_counter() - t0
+    log("tracking flights done")
     gains = _gains(params)
 
     t0 = time.perf_counter()
@@ -811,6 +818,7 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL) -> dict[
         trk_figs.append((ratio, _fig_tracking(ratio, group, out, plt, cfg.dpi, False),
                          _fig_tracking(ratio, group, out, plt, cfg.dpi, True)))  # fmt: skip
     timings["figures"] = time.perf_counter() - t0
+    log("figures done")
     claims = _claims(runs, bis, gains, params, limits)
 
     # ---- the report section
