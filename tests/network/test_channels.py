@@ -346,21 +346,22 @@ def test_channel_from_spec_examples(tmp_path):
 @pytest.mark.parametrize(
     "spec,match",
     [
-        ({"model": "wifi"}, "unknown channel model 'wifi'; valid models: bounded, bernoulli"),
-        ({"tau": 2}, "no 'model' key; valid models"),
-        ({"model": "bounded", "tau": 2, "T": 3, "pp": 0.5}, "unknown key.*'pp'.*valid keys: tau"),
-        ({"model": "none", "p": 0.1}, "unknown key.*'p'"),
-        ({"model": "bounded", "tau": 0, "T": 3}, "tau must be an integer >= 1; got 0"),
-        ({"model": "bounded", "tau": 2, "T": -1}, "T must be an integer >= 0; got -1"),
-        ({"model": "bounded", "tau": 2.5, "T": 3}, "tau must be an integer"),
-        ({"model": "bounded", "tau": 2}, "needs key.*'T'"),
-        ({"model": "bounded", "tau": 2, "T": 3, "p": 1.5}, r"p must be a probability in \[0, 1\]"),
-        ({"model": "bernoulli", "p": float("nan")}, "p must be a probability.*nan"),
-        ({"model": "bernoulli", "p": "0.3"}, "p must be a probability"),
-        ({"model": "gilbert-elliott", "p": 0.5, "q": -0.1}, "q must be a probability"),
-        ({"model": "dos", "start": -1, "duration": 5}, "start must be an integer >= 0"),
+        ({"model": "wifi"}, "channel.model: unknown value 'wifi'; valid values: 'none', 'bounded'"),
+        ({"tau": 2}, "channel.model: missing; add model = one of 'none'"),
+        ({"model": "bounded", "tau": 2, "T": 3, "pp": 0.5}, "'channel.pp'; did you mean 'channel.p'"),
+        ({"model": "bounded", "tau": 2, "T": 3, "zz": 0.5}, "valid keys for model 'bounded' are"),
+        ({"model": "none", "p": 0.1}, "channel.p: is not a key of model 'none'"),
+        ({"model": "bounded", "tau": 0, "T": 3}, "channel.tau: must be >= 1, got 0"),
+        ({"model": "bounded", "tau": 2, "T": -1}, "channel.T: must be >= 0, got -1"),
+        ({"model": "bounded", "tau": 2.5, "T": 3}, "channel.tau: expected an integer"),
+        ({"model": "bounded", "tau": 2}, "channel.T: missing"),
+        ({"model": "bounded", "tau": 2, "T": 3, "p": 1.5}, r"channel.p: .*must lie in \[0, 1\]"),
+        ({"model": "bernoulli", "p": float("nan")}, "channel.p: is nan"),
+        ({"model": "bernoulli", "p": "0.3"}, "channel.p: expected a number"),
+        ({"model": "gilbert-elliott", "p": 0.5, "q": -0.1}, "channel.q: is a probability"),
+        ({"model": "dos", "start": -1, "duration": 5}, "channel.start: must be >= 0"),
         ({"model": "trace"}, "exactly one of 'file' or 'values'"),
-        ({"model": "trace", "values": [1, 3]}, r"values\[1\] is 3"),
+        ({"model": "trace", "values": [1, 3]}, r"channel.values\[1\]: expected 0 or 1"),
         ({"model": "trace", "file": "/nonexistent/trace.txt"}, "cannot be read"),
     ],
 )
@@ -372,5 +373,5 @@ def test_channel_from_spec_errors(spec, match):
 
 
 def test_channel_from_spec_rejects_non_table():
-    with pytest.raises(ChannelSpecError, match="must be a table"):
+    with pytest.raises(ChannelSpecError, match="expected a channel table"):
         channel_from_spec([("model", "none")])

@@ -19,11 +19,12 @@ from lossympc.network.channels import (
     respects_bounds,
 )
 from lossympc.network.risk import (
+    is_probabilistic,
     respects_bounds_rows,
     smallest_design_bounds,
-    split_design_bounds,
     violation_probability,
 )
+from lossympc.network.spec import ChannelSpec
 
 
 def _sequence_probability(channel, bits) -> float:
@@ -127,20 +128,16 @@ def test_bad_arguments():
         respects_bounds_rows(np.ones(3, bool), 1, 1)
 
 
-def test_split_design_bounds():
-    raw = {"network": {"sensor": {"model": "bernoulli", "p": 0.2, "tau": 1, "T": 3},
-                       "actuator": {"model": "bounded", "tau": 2, "T": 3}}}  # fmt: skip
-    stripped, bounds = split_design_bounds(raw)
-    assert stripped["network"]["sensor"] == {"model": "bernoulli", "p": 0.2}
-    assert stripped["network"]["actuator"] == raw["network"]["actuator"]  # not probabilistic
-    assert bounds == {"sensor": (1, 3)}
-    assert raw["network"]["sensor"]["tau"] == 1  # input untouched
-    with pytest.raises(ScenarioError, match="network.sensor: design bounds need both"):
-        split_design_bounds({"network": {"sensor": {"model": "ge", "p": 0.2, "q": 0.5, "T": 3}}})
-    with pytest.raises(ScenarioError, match="network.actuator.T"):
-        split_design_bounds(
-            {"network": {"actuator": {"model": "bernoulli", "p": 0.2, "tau": 1, "T": -1}}}
-        )
+def test_design_bounds_in_probabilistic_tables_do_not_change_the_risk():
+    table = {"model": "bernoulli", "p": 0.2, "tau": 1, "T": 3}
+    assert violation_probability(table, 30, 2, 2) == violation_probability(Bernoulli(0.2), 30, 2, 2)
+    assert is_probabilistic(table) and is_probabilistic(GilbertElliott(0.1, 0.2))
+    assert not is_probabilistic({"model": "bounded", "tau": 2, "T": 3})
+    with pytest.raises(ScenarioError, match="network.sensor.T: missing; design bounds need both"):
+        ChannelSpec.parse({"model": "ge", "p": 0.2, "q": 0.5, "tau": 3}, "network.sensor")
+    with pytest.raises(ScenarioError, match="network.actuator.T") as info:
+        ChannelSpec.parse({"model": "bernoulli", "p": 0.2, "tau": 1, "T": -1}, "network.actuator")
+    assert info.value.key == "network.actuator.T"
 
 
 def test_risk_cli(capsys):

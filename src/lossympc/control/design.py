@@ -553,22 +553,14 @@ def design_nominal(A, B, X, U, Q, R, N, *, K=None, x0=None) -> Design:
 
 
 # --------------------------------------------------------------- scenario
-def channel_bounds(spec: dict | None, which: str) -> tuple[int, int]:
-    """Design dwell bounds (tau, T) of a channel table: explicit ``tau``/``T`` keys, or
-    the bounds the channel model itself guarantees (bounded, none, DoS, trace)."""
-    if spec is None or spec.get("model", "none") == "none":
-        return (1, 0)
-    if "tau" in spec and "T" in spec:
-        return int(spec["tau"]), int(spec["T"])
-    from ..network.channels import channel_from_spec
+def channel_bounds(spec: Any, which: str) -> tuple[int, int]:
+    """Design dwell bounds ``(tau, T)`` of a channel (a ``ChannelSpec``, a table, a channel
+    model, a pair ``(tau, T)``, or None for a lossless link); see
+    :func:`lossympc.network.spec.channel_design_bounds`. ``which``: ``"sensor"`` or
+    ``"actuator"``, named in the error when the channel guarantees no bounds."""
+    from ..network.spec import channel_design_bounds
 
-    bounds = channel_from_spec(spec).design_bounds
-    if bounds is not None:
-        return int(bounds[0]), int(bounds[1])
-    raise DesignError(
-        f"network.{which}: model '{spec.get('model')}' guarantees no dropout bounds; add design"
-        f" bounds tau and T to network.{which} (the guarantee holds while they are respected)"
-    )
+    return channel_design_bounds(spec, f"network.{which}")
 
 
 def design_from_scenario(sc: Any) -> Design:

@@ -1,4 +1,5 @@
-"""Network models: packet-reception channels and the actuator buffer (thesis Sec. 2.2, 2.4)."""
+"""Network models: packet-reception channels, their typed specification (:class:`ChannelSpec`)
+and the actuator buffer (thesis Sec. 2.2, 2.4)."""
 
 from lossympc.network.buffer import ActuatorBuffer, ActuatorBufferError, ControlPacket, Source
 from lossympc.network.channels import (
@@ -18,15 +19,26 @@ from lossympc.network.channels import (
     respects_bounds,
     run_lengths,
 )
+from lossympc.network.spec import (
+    CHANNEL_MODELS,
+    ChannelKey,
+    ChannelModel,
+    ChannelSpec,
+    channel_design_bounds,
+)
 
 __all__ = [
     "BOUNDED_DEFAULT_P",
+    "CHANNEL_MODELS",
     "ActuatorBuffer",
     "ActuatorBufferError",
     "Bernoulli",
     "Bounded",
     "Channel",
     "ChannelError",
+    "ChannelKey",
+    "ChannelModel",
+    "ChannelSpec",
     "ChannelSpecError",
     "ControlPacket",
     "DoS",
@@ -35,6 +47,7 @@ __all__ = [
     "Source",
     "Trace",
     "TraceFileError",
+    "channel_design_bounds",
     "channel_from_spec",
     "drop_rate",
     "respects_bounds",

@@ -37,7 +37,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from lossympc.errors import LossyMPCError
+from lossympc.errors import LossyMPCError, ScenarioError
 
 __all__ = [
     "BOUNDED_DEFAULT_P",
@@ -72,8 +72,9 @@ class ChannelError(LossyMPCError, ValueError):
     """Invalid argument passed to a channel model or channel utility."""
 
 
-class ChannelSpecError(ChannelError):
-    """Invalid channel parameters or channel table (one-line message)."""
+class ChannelSpecError(ChannelError, ScenarioError):
+    """Invalid channel parameters or channel table (one-line message); ``key`` is the dotted
+    path of the offending key (e.g. ``"network.sensor.p"``) when there is one."""
 
 
 class TraceFileError(ChannelSpecError):
@@ -554,77 +555,16 @@ class Trace:
 
 # --------------------------------------------------------------------------- spec tables
 
-_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    # model: (required keys, optional keys)
-    "bounded": (("tau", "T"), ("p",)),
-    "bernoulli": (("p",), ()),
-    "gilbert-elliott": (("p", "q"), ()),
-    "dos": (("start", "duration"), ("period",)),
-    "trace": ((), ("file", "values")),
-    "none": ((), ()),
-}
-_ALIASES = {"perfect": "none", "ge": "gilbert-elliott", "gilbert": "gilbert-elliott"}
-
 
 def channel_from_spec(spec: Mapping[str, Any], base_dir: str | Path | None = None) -> Channel:
-    """Build a channel model from a TOML-like table, e.g. ``{"model": "bernoulli", "p": 0.3}``.
+    """Build a channel model from a table, e.g. ``{"model": "bernoulli", "p": 0.3}``.
 
-    Models: ``bounded`` (tau, T, [p]), ``bernoulli`` (p), ``gilbert-elliott`` (p, q),
-    ``dos`` (start, duration, [period]), ``trace`` (file or values), ``none``.
-    A relative trace ``file`` is resolved against ``base_dir`` when given (e.g. the
-    scenario file's folder). Raises :class:`ChannelSpecError` with a one-line message.
+    Shorthand for ``ChannelSpec.parse(spec, "channel", base_dir).channel()``
+    (:class:`~lossympc.network.spec.ChannelSpec`, whose key table lists the models and their
+    keys); design bounds ``tau``/``T`` in a probabilistic table are accepted and do not change
+    the model. A relative trace ``file`` is resolved against ``base_dir`` when given. Raises
+    :class:`ChannelSpecError` with a one-line message.
     """
-    if not isinstance(spec, Mapping):
-        raise ChannelSpecError(f"channel spec must be a table (dict); got {type(spec).__name__}")
-    valid = ", ".join(_KEYS)
-    if "model" not in spec:
-        raise ChannelSpecError(f"channel spec has no 'model' key; valid models: {valid}")
-    raw = spec["model"]
-    name = raw.strip().lower().replace("_", "-") if isinstance(raw, str) else None
-    name = _ALIASES.get(name, name)
-    if name not in _KEYS:
-        raise ChannelSpecError(f"unknown channel model {raw!r}; valid models: {valid}")
-    required, optional = _KEYS[name]
-    params = {k: v for k, v in spec.items() if k != "model"}
-    unknown = [k for k in params if k not in required + optional]
-    if unknown:
-        allowed = ", ".join(required + optional) or "none"
-        raise ChannelSpecError(
-            f"unknown key(s) {', '.join(map(repr, unknown))} for channel model {name!r}; "
-            f"valid keys: {allowed}"
-        )
-    missing = [k for k in required if k not in params]
-    if missing:
-        raise ChannelSpecError(
-            f"channel model {name!r} needs key(s) {', '.join(map(repr, missing))}"
-        )
-    try:
-        if name == "bounded":
-            return Bounded(**params)
-        if name == "bernoulli":
-            return Bernoulli(**params)
-        if name == "gilbert-elliott":
-            return GilbertElliott(**params)
-        if name == "dos":
-            return DoS(**params)
-        if name == "none":
-            return Perfect()
-        return _trace_from_spec(params, base_dir)
-    except ChannelSpecError as exc:
-        if isinstance(exc, TraceFileError):
-            raise
-        raise ChannelSpecError(f"channel model {name!r}: {exc}") from None
+    from lossympc.network.spec import ChannelSpec
 
-
-def _trace_from_spec(params: dict[str, Any], base_dir: str | Path | None) -> Trace:
-    if ("file" in params) == ("values" in params):
-        raise ChannelSpecError("give exactly one of 'file' or 'values'")
-    if "values" in params:
-        return Trace(params["values"])
-    file = params["file"]
-    if not isinstance(file, str | Path):
-        raise ChannelSpecError(f"'file' must be a path string; got {file!r}")
-    path = Path(file)
-    if base_dir is not None and not path.is_absolute():
-        path = Path(base_dir) / path
-    return Trace.from_file(path)
+    return ChannelSpec.coerce(spec, "channel", base_dir).channel()

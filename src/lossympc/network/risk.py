@@ -6,12 +6,11 @@ respects Assumption 1 with the design's ``(tau, T)`` (see
 bounds by construction; ``bernoulli`` and ``gilbert-elliott`` channels do not, so a scenario
 gives the design bounds in the channel table, e.g.
 ``network.sensor = {model = "bernoulli", p = 0.2, tau = 1, T = 3}``, and the guarantee holds
-only on the realizations that respect them.
+only on the realizations that respect them. Channel tables are read by
+:class:`~lossympc.network.spec.ChannelSpec` (``spec.design_bounds``, ``spec.channel()``).
 
 This module offers
 
-- :func:`split_design_bounds`: take those ``tau``/``T`` keys out of probabilistic channel
-  tables (the channel models themselves do not read them);
 - :func:`violation_probability`: the exact probability that a ``horizon``-step realization
   breaks ``(tau, T)``, by dynamic programming over run lengths (Remark 1's approximation,
   done properly);
@@ -36,7 +35,6 @@ probability ``h_D(d)``; step 0 is received with probability ``pi0``.
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import numbers
@@ -46,7 +44,6 @@ from typing import Any
 
 import numpy as np
 
-from lossympc.errors import ScenarioError
 from lossympc.network.channels import (
     Bernoulli,
     Bounded,
@@ -56,97 +53,31 @@ from lossympc.network.channels import (
     GilbertElliott,
     Perfect,
     Trace,
-    channel_from_spec,
     respects_bounds,
 )
+from lossympc.network.spec import CHANNEL_MODELS, ChannelSpec
 
 __all__ = [
     "CHANNELS",
     "PROBABILISTIC_MODELS",
     "campaign_risk",
-    "design_bounds_of",
     "is_probabilistic",
     "respects_bounds_rows",
     "smallest_design_bounds",
-    "split_design_bounds",
     "violation_probability",
 ]
 
 #: Channel models whose realizations may break any finite ``(tau, T)``.
-PROBABILISTIC_MODELS = ("bernoulli", "gilbert-elliott")
+PROBABILISTIC_MODELS = tuple(m.name for m in CHANNEL_MODELS.values() if m.probabilistic)
 #: The two links and the ``episodes.nc`` variable that records each one's receptions.
 CHANNELS = {"sensor": "y_received", "actuator": "u_received"}
-_ALIASES = {"ge": "gilbert-elliott", "gilbert": "gilbert-elliott", "perfect": "none"}
 #: Tolerance on constraint excess (the QP solver's feasibility tolerance).
 DEFAULT_TOL = 1e-6
 
 
-def _model_name(spec: Mapping[str, Any]) -> str:
-    raw = spec.get("model", "none")
-    name = raw.strip().lower().replace("_", "-") if isinstance(raw, str) else str(raw)
-    return _ALIASES.get(name, name)
-
-
-def is_probabilistic(spec: Mapping[str, Any] | Channel) -> bool:
-    """Whether a channel (table or model) is ``bernoulli`` or ``gilbert-elliott``."""
-    if isinstance(spec, Mapping):
-        return _model_name(spec) in PROBABILISTIC_MODELS
-    return isinstance(spec, Bernoulli | GilbertElliott)
-
-
-def _bound_value(value: Any, path: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ScenarioError(
-            f"{path}: must be an integer >= {minimum}; got {value!r}", key=path
-        )
-    return int(value)
-
-
-def split_design_bounds(
-    raw: Mapping[str, Any],
-) -> tuple[dict[str, Any], dict[str, tuple[int, int]]]:
-    """Take the design bounds ``tau``/``T`` out of probabilistic channel tables.
-
-    Returns a deep copy of the scenario dict ``raw`` without them and the bounds by channel
-    name (``"sensor"``, ``"actuator"``); channels without explicit bounds are absent.
-    Raises :class:`~lossympc.errors.ScenarioError` when only one of ``tau``/``T`` is given.
-    """
-    out = copy.deepcopy(dict(raw))
-    bounds: dict[str, tuple[int, int]] = {}
-    network = out.get("network")
-    if not isinstance(network, dict):
-        return out, bounds
-    for name in CHANNELS:
-        table = network.get(name)
-        if not isinstance(table, dict) or not is_probabilistic(table):
-            continue
-        has = [k for k in ("tau", "T") if k in table]
-        if not has:
-            continue
-        path = f"network.{name}"
-        if len(has) == 1:
-            missing = "T" if has == ["tau"] else "tau"
-            raise ScenarioError(
-                f"{path}: design bounds need both tau and T; add {missing} "
-                f"(e.g. {path} = {{model = \"{_model_name(table)}\", ..., tau = 1, T = 3}})",
-                key=f"{path}.{missing}",
-            )
-        tau = _bound_value(table.pop("tau"), f"{path}.tau", 1)
-        T = _bound_value(table.pop("T"), f"{path}.T", 0)
-        bounds[name] = (tau, T)
-    return out, bounds
-
-
-def design_bounds_of(spec: Mapping[str, Any]) -> tuple[int, int] | None:
-    """Design ``(tau, T)`` of a channel table: explicit keys, else what the model guarantees
-    (``None`` for a probabilistic model without explicit bounds)."""
-    if "tau" in spec and "T" in spec:
-        return int(spec["tau"]), int(spec["T"])
-    clean = {k: v for k, v in spec.items() if k not in ("tau", "T")} if is_probabilistic(
-        spec
-    ) else dict(spec)
-    bounds = channel_from_spec(clean).design_bounds
-    return None if bounds is None else (int(bounds[0]), int(bounds[1]))
+def is_probabilistic(spec: ChannelSpec | Mapping[str, Any] | Channel) -> bool:
+    """Whether a channel (spec, table or model) is ``bernoulli`` or ``gilbert-elliott``."""
+    return ChannelSpec.coerce(spec).is_probabilistic
 
 
 # --------------------------------------------------------------------------- exact risk
@@ -164,10 +95,7 @@ class _RunChain:
 
 def _as_channel(channel: Channel | Mapping[str, Any]) -> Channel:
     if isinstance(channel, Mapping):
-        spec = {k: v for k, v in channel.items() if k not in ("tau", "T")}
-        if not is_probabilistic(channel):
-            spec = dict(channel)
-        return channel_from_spec(spec)
+        return ChannelSpec.coerce(channel).channel()
     return channel
 
 
@@ -218,7 +146,8 @@ def violation_probability(
     a received run shorter than ``tau`` followed by a dropout. Computed by propagating the
     probability of every still-valid state ``(kind, run length)`` step by step and adding
     the mass that leaves them (no cancellation, so tiny probabilities stay accurate).
-    ``channel`` is a model or a channel table (design keys ``tau``/``T`` in it are ignored).
+    ``channel`` is a model, a :class:`~lossympc.network.spec.ChannelSpec` or a channel table
+    (design bounds ``tau``/``T`` in it are ignored: ``tau``/``T`` are the bounds tested).
     """
     horizon = _check_int(horizon, "horizon", 0)
     tau = _check_int(tau, "tau", 1)

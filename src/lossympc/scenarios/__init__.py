@@ -1,5 +1,6 @@
 """Scenarios: the TOML schema, validation, built-in scenarios and ``--set`` overrides."""
 
+from lossympc.network.spec import CHANNEL_MODELS, ChannelSpec
 from lossympc.scenarios.loader import (
     apply_overrides,
     builtin_names,
@@ -9,10 +10,11 @@ from lossympc.scenarios.loader import (
     parse_override,
 )
 from lossympc.scenarios.scenario import Scenario
-from lossympc.scenarios.schema import CHANNEL_MODELS, SCHEMA, SCHEMES, Key, parse_scenario
+from lossympc.scenarios.schema import SCHEMA, SCHEMES, Key, parse_scenario
 
 __all__ = [
     "CHANNEL_MODELS",
+    "ChannelSpec",
     "SCHEMA",
     "SCHEMES",
     "Key",

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
+    from lossympc.network.spec import ChannelSpec
     from lossympc.sets.polytope import Polytope
 
 
@@ -19,8 +20,10 @@ class Scenario:
     ``x in X``, ``u in U``. Matrices are read-only 2-D arrays, vectors read-only 1-D arrays.
     ``C``, ``V``, ``E0``, ``K``, ``L``, ``Qo``, ``Ro``, ``e0``, ``seed`` and ``p`` are ``None``
     when the scenario does not give them. ``sensor`` (S-C) and ``actuator`` (C-A) are the
-    validated channel tables, e.g. ``{"model": "bounded", "tau": 2, "T": 3}``; a missing
-    channel is ``{"model": "none"}`` (perfect). ``raw`` is the validated TOML dict (after
+    validated channels, :class:`~lossympc.network.spec.ChannelSpec` objects that also read as
+    their tables (``sc.sensor == {"model": "bounded", "tau": 2, "T": 3}``,
+    ``sc.sensor.design_bounds``, ``sc.sensor.channel()``); a missing channel is
+    ``ChannelSpec.none()`` (perfect). ``raw`` is the validated TOML dict (after
     overrides, without defaults filled in); ``source`` is the built-in name or the file path.
     """
 
@@ -35,8 +38,8 @@ class Scenario:
     X: Polytope
     U: Polytope
     E0: Polytope | None
-    sensor: dict[str, Any]
-    actuator: dict[str, Any]
+    sensor: ChannelSpec
+    actuator: ChannelSpec
     Q: np.ndarray
     R: np.ndarray
     N: int
@@ -62,8 +65,8 @@ class Scenario:
         return {"W": self.W, "V": self.V, "X": self.X, "U": self.U, "E0": self.E0}
 
     @property
-    def network(self) -> dict[str, dict[str, Any]]:
-        """The channel tables by name: ``sensor`` (S-C) and ``actuator`` (C-A)."""
+    def network(self) -> dict[str, ChannelSpec]:
+        """The channels by name: ``sensor`` (S-C) and ``actuator`` (C-A)."""
         return {"sensor": self.sensor, "actuator": self.actuator}
 
     @property

@@ -1,7 +1,7 @@
 """Scenario schema: the one table of allowed keys, and the validation of a scenario dict.
 
-To add a key, add a :class:`Key` to :data:`SCHEMA` (or a channel model to
-:data:`CHANNEL_MODELS`) and, if it should be a typed attribute, a field to
+To add a key, add a :class:`Key` to :data:`SCHEMA` (channel models and their keys live in
+:data:`lossympc.network.spec.CHANNEL_MODELS`) and, if it should be a typed attribute, a field to
 :class:`~lossympc.scenarios.scenario.Scenario` filled in :func:`parse_scenario`.
 
 Shapes are written with the symbols ``n`` (states: rows of ``system.A``), ``m`` (inputs:
@@ -26,6 +26,7 @@ from scipy.optimize import linprog
 
 from lossympc.errors import ScenarioError
 from lossympc.models.lti import undetectable_modes, unstabilizable_modes
+from lossympc.network.spec import ChannelSpec
 from lossympc.scenarios.scenario import Scenario
 from lossympc.sets.polytope import Polytope
 
@@ -146,29 +147,6 @@ SCHEMA: Mapping[str, Key] = MappingProxyType(
     }
 )
 
-#: Channel models (``network.sensor`` / ``network.actuator``) and their keys besides ``model``.
-CHANNEL_MODELS: Mapping[str, Mapping[str, Key]] = MappingProxyType(
-    {
-        "none": {},
-        "bounded": {
-            "tau": Key("int", True, "tau = 2 (shortest run of deliveries)", minimum=1),
-            "T": Key("int", True, "T = 3 (longest run of losses)", minimum=0),
-            "p": Key("prob", False, "p = 0.556 (probability that drives the random drops)"),
-        },
-        "bernoulli": {"p": Key("prob", True, "p = 0.2")},
-        "gilbert-elliott": {"p": Key("prob", True, "p = 0.2"), "q": Key("prob", True, "q = 0.5")},
-        "dos": {
-            "start": Key("int", True, "start = 10 (first step of the attack)", minimum=0),
-            "duration": Key("int", True, "duration = 5 (steps)", minimum=0),
-            "period": Key("int", False, "period = 20 (steps; 0 or absent: one window)", minimum=0),
-        },
-        "trace": {
-            "file": Key("str", False, 'file = "trace.csv"'),
-            "values": Key("bits", False, "values = [1, 1, 0, 1] (1 = received, 0 = lost)"),
-        },
-    }
-)
-
 #: The two ways to write a set.
 SET_FORMS: Mapping[str, Mapping[str, Key]] = MappingProxyType(
     {
@@ -183,7 +161,6 @@ SET_FORMS: Mapping[str, Mapping[str, Key]] = MappingProxyType(
     }
 )
 
-_DEFAULT_CHANNEL: Mapping[str, Any] = MappingProxyType({"model": "none"})
 
 
 # --------------------------------------------------------------------------- helpers
@@ -444,42 +421,9 @@ def _infeasible(A: np.ndarray, b: np.ndarray) -> bool:
     return res.status == 2
 
 
-def _to_channel(value: Any, path: str, key: Key, ctx: _Context) -> dict[str, Any]:
-    models = list(CHANNEL_MODELS)
-    if not isinstance(value, dict):
-        raise _fail(path, f"expected a channel table, got {_what(value)}", f"write {key.hint}")
-    if "model" not in value:
-        raise _fail(
-            _join(path, "model"),
-            "missing",
-            f"add model = one of {', '.join(repr(m) for m in models)}",
-        )
-    model = _to_choice(value["model"], _join(path, "model"), Key("choice", choices=tuple(models)))
-    fields = {"model": Key("choice", True, choices=tuple(models)), **CHANNEL_MODELS[model]}
-    for k in value:
-        owners = [name for name, keys in CHANNEL_MODELS.items() if k in keys]
-        if k not in fields and owners:
-            raise _fail(
-                _join(path, k),
-                f"is not a key of model '{model}' (it belongs to model '{owners[0]}')",
-                f'remove it (with --set, replace the whole table: {path}={{model="{model}"}})',
-            )
-    out = _convert(value, fields, path, ctx, where=f"for model '{model}'")
-    if model == "trace":
-        if ("file" in out) == ("values" in out):
-            raise _fail(path, "a trace needs exactly one of 'file' or 'values'", "give one of them")
-        if "file" in out:
-            file = Path(out["file"]).expanduser()
-            if not file.is_absolute() and ctx.base_dir is not None:
-                file = ctx.base_dir / file
-            if not file.is_file():
-                raise _fail(
-                    _join(path, "file"),
-                    f"trace file '{file}' not found",
-                    "give a path relative to the scenario file, or an absolute one",
-                )
-            out["file"] = os.fspath(file)
-    return out
+def _to_channel(value: Any, path: str, key: Key, ctx: _Context) -> ChannelSpec:
+    # one owner for channel tables: errors are ScenarioErrors naming the key
+    return ChannelSpec.parse(value, path, ctx.base_dir)
 
 
 @dataclass(frozen=True)
@@ -683,8 +627,8 @@ def parse_scenario(
         X=sets["X"],
         U=sets["U"],
         E0=sets.get("E0"),
-        sensor=network.get("sensor", dict(_DEFAULT_CHANNEL)),
-        actuator=network.get("actuator", dict(_DEFAULT_CHANNEL)),
+        sensor=network.get("sensor", ChannelSpec.none()),
+        actuator=network.get("actuator", ChannelSpec.none()),
         Q=design["Q"],
         R=design["R"],
         N=design["N"],

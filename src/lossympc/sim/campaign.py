@@ -79,7 +79,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from lossympc import __version__
 from lossympc._atomic_io import atomic_path, write_json_atomic
 from lossympc.errors import LossyMPCError
-from lossympc.network.risk import CHANNELS, campaign_risk, is_probabilistic, split_design_bounds
+from lossympc.network.risk import CHANNELS, campaign_risk, is_probabilistic
 
 __all__ = [
     "CHUNKS_DIR",
@@ -117,12 +117,12 @@ class CampaignError(LossyMPCError, ValueError):
 class Problem:
     """A scenario ready for campaigns.
 
-    ``scenario`` is what the simulator runs (channel tables as the channel models read
-    them), ``design_scenario`` the same with the design bounds ``tau``/``T`` of probabilistic
-    channels put back (what :func:`~lossympc.control.design.design_from_scenario` reads),
-    ``raw`` the scenario dict with those bounds (a campaign's identity, stored in its
-    manifest) and ``bounds`` the design ``(tau, T)`` of each channel (``None`` where the
-    channel has none).
+    ``scenario`` is what the simulator and the design read: its channels are
+    :class:`~lossympc.network.spec.ChannelSpec` objects, which carry the design bounds
+    ``tau``/``T`` of probabilistic channels themselves; ``design_scenario`` is the same
+    scenario (kept for callers of the earlier interface), ``raw`` the scenario dict (a
+    campaign's identity, stored in its manifest) and ``bounds`` the design ``(tau, T)`` of
+    each channel (``None`` where the channel has none).
     """
 
     scenario: Any
@@ -135,31 +135,24 @@ class Problem:
         cls, scenario: Any, design_bounds: Mapping[str, tuple[int, int]] | None = None
     ) -> Problem:
         """Wrap a loaded :class:`~lossympc.scenarios.Scenario`; ``design_bounds`` are explicit
-        ``(tau, T)`` of probabilistic channels (absent from the scenario's tables)."""
-        from lossympc.network.risk import design_bounds_of
+        ``(tau, T)`` by channel name that replace the channels' own ``tau``/``T``."""
+        from lossympc.network.spec import ChannelSpec
 
-        extra = dict(design_bounds or {})
-        design_sc = scenario
-        if extra:
-            tables = {
-                name: {**getattr(scenario, name), "tau": tau, "T": T}
-                for name, (tau, T) in extra.items()
-            }
-            design_sc = dataclasses.replace(scenario, **tables)
         raw = copy.deepcopy(dict(scenario.raw))
-        for name, (tau, T) in extra.items():
-            table = raw.setdefault("network", {}).setdefault(name, dict(getattr(scenario, name)))
-            table.update(tau=tau, T=T)
-        bounds: dict[str, tuple[int, int] | None] = {}
-        for name in CHANNELS:
-            if name in extra:
-                bounds[name] = (int(extra[name][0]), int(extra[name][1]))
-            else:
-                try:
-                    bounds[name] = design_bounds_of(getattr(scenario, name))
-                except LossyMPCError:
-                    bounds[name] = None
-        return cls(scenario, design_sc, raw, bounds)
+        if design_bounds:
+            specs = {
+                name: ChannelSpec.coerce(getattr(scenario, name), f"network.{name}")
+                .with_design_bounds(int(tau), int(T))
+                for name, (tau, T) in design_bounds.items()
+            }
+            scenario = dataclasses.replace(scenario, **specs)
+            for name, spec in specs.items():
+                raw.setdefault("network", {})[name] = spec.to_table()
+        bounds = {
+            name: ChannelSpec.coerce(getattr(scenario, name), f"network.{name}").design_bounds
+            for name in CHANNELS
+        }
+        return cls(scenario, scenario, raw, bounds)
 
     @property
     def probabilistic(self) -> bool:
@@ -176,11 +169,10 @@ class Problem:
 def load_problem(name_or_path: str | os.PathLike, overrides: Sequence[str] = ()) -> Problem:
     """Load a scenario (built-in name or TOML path, ``--set`` overrides) as a :class:`Problem`.
 
-    Unlike :func:`~lossympc.scenarios.load_scenario` it accepts design bounds in
-    probabilistic channel tables (``{model = "bernoulli", p = 0.2, tau = 1, T = 3}``).
-    Channel tables are checked (e.g. trace files read) here, before any design.
+    Channel tables (design bounds of probabilistic ones included, e.g.
+    ``{model = "bernoulli", p = 0.2, tau = 1, T = 3}``) are checked and trace files read here,
+    before any design.
     """
-    from lossympc.network.channels import channel_from_spec
     from lossympc.scenarios import load_scenario_data, parse_scenario
 
     data, source, base_dir = load_scenario_data(name_or_path, overrides)
@@ -190,11 +182,7 @@ def load_problem(name_or_path: str | os.PathLike, overrides: Sequence[str] = ())
             f"{source}: kind = {kind!r}: campaigns and sweeps run linear scenarios "
             "(kind = \"linear\" or no kind) only"
         )
-    stripped, bounds = split_design_bounds(data)
-    scenario = parse_scenario(stripped, source=source, base_dir=base_dir)
-    for name in CHANNELS:
-        channel_from_spec(getattr(scenario, name))
-    return Problem.from_scenario(scenario, bounds)
+    return Problem.from_scenario(parse_scenario(data, source=source, base_dir=base_dir))
 
 
 # --------------------------------------------------------------------------- helpers
