@@ -81,11 +81,21 @@ def _load(args: argparse.Namespace) -> Any:
 
 
 def _add_scenarios(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p = sub.add_parser("scenarios", help="list the built-in scenarios (--schema: the keys)")
+    p.add_argument(
+        "--schema",
+        action="store_true",
+        help="print the scenario schema reference (Markdown, docs/scenario-schema.md)",
+    )
     p.set_defaults(func=_cmd_scenarios)
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
+    if args.schema:
+        from lossympc.scenarios.schema_doc import render_markdown
+
+        sys.stdout.write(render_markdown())
+        return 0
     from lossympc.scenarios import list_scenarios
 
     rows = list_scenarios()
@@ -422,37 +432,23 @@ def _add_risk(sub: argparse._SubParsersAction) -> None:
 def _cmd_risk(args: argparse.Namespace) -> int:
     import tomllib
 
-    from lossympc.network.risk import (
-        is_probabilistic,
-        smallest_design_bounds,
-        violation_probability,
-    )
+    from lossympc.network.risk import smallest_design_bounds, violation_probability
+    from lossympc.network.spec import ChannelSpec
 
     try:
-        spec = tomllib.loads(f"v = {args.channel}")["v"]
+        table = tomllib.loads(f"v = {args.channel}")["v"]
     except tomllib.TOMLDecodeError as exc:
         raise LossyMPCError(
             f"--channel {args.channel}: not a TOML table ({exc}); write e.g. "
             '\'{model="bernoulli", p=0.2}\''
         ) from None
-    if not isinstance(spec, dict):
-        raise LossyMPCError(
-            f"--channel {args.channel}: expected a table like {{model=\"bernoulli\", p=0.2}}"
-        )
+    spec = ChannelSpec.parse(table, "--channel")
     if args.horizon < 1:
         raise LossyMPCError(f"--horizon must be >= 1; got {args.horizon}")
-    given: dict[str, Any] = {}
-    if is_probabilistic(spec):  # tau/T here are design bounds, not channel parameters
-        given = {k: spec.pop(k) for k in ("tau", "T") if k in spec}
-        if len(given) == 1:
-            (only,) = given
-            raise LossyMPCError(
-                f"--channel {args.channel}: design bounds need both tau and T (got only "
-                f"{only}); give both to see their probability, or neither"
-            )
-    if given:
-        pg = violation_probability(spec, args.horizon, given["tau"], given["T"])
-        print(f"given tau = {given['tau']}, T = {given['T']}: probability {pg:.6g} that "
+    if spec.is_probabilistic and spec.tau is not None and spec.T is not None:
+        tau_g, T_g = spec.tau, spec.T
+        pg = violation_probability(spec, args.horizon, tau_g, T_g)
+        print(f"given tau = {tau_g}, T = {T_g}: probability {pg:.6g} that "
               f"{args.horizon} steps break them")
     tau, T, prob = smallest_design_bounds(spec, args.horizon, args.level)
     print(f"tau = {tau}, T = {T}: probability {prob:.6g} that {args.horizon} steps break them "

@@ -455,3 +455,65 @@ def test_validated_channels_build(spec):
     sc = parse_scenario(with_overrides(f"network.sensor={spec}"))
     ch = channels.channel_from_spec(sc.sensor)
     assert ch.sample(5, np.random.default_rng(0)).shape == (5,)
+
+
+# --------------------------------------------------------------------------- channel tables
+
+
+def test_bernoulli_table_with_design_bounds_is_accepted():
+    """The README's table: accepted by parse_scenario and load_scenario, bounds kept."""
+    table = {"model": "bernoulli", "p": 0.2, "tau": 2, "T": 3}
+    sc = parse_scenario(with_overrides('network.sensor={model="bernoulli", p=0.2, tau=2, T=3}'))
+    assert sc.sensor == table and sc.sensor.design_bounds == (2, 3)
+    assert sc.sensor.is_probabilistic and sc.actuator.design_bounds == (2, 3)
+    loaded = load_scenario("thesis-ch2", ['network.sensor={model="bernoulli", p=0.2, tau=2, T=3}'])
+    assert loaded.sensor == sc.sensor
+    assert loaded.raw["network"]["sensor"] == table  # the raw table is what was written
+
+
+# --------------------------------------------------------------------------- schema reference
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "scenario-schema.md"
+
+
+def test_schema_reference_is_up_to_date():
+    from lossympc.scenarios.schema_doc import REGENERATE, render_markdown
+
+    expected = render_markdown()
+    assert DOC.is_file(), f"{DOC} is missing; generate it with: {REGENERATE}"
+    assert DOC.read_text(encoding="utf-8") == expected, (
+        f"docs/scenario-schema.md is out of date; regenerate it with: {REGENERATE}"
+    )
+
+
+def _schema_keys(fields, prefix=""):
+    for name, key in fields.items():
+        path = f"{prefix}{name}"
+        yield path, key
+        yield from _schema_keys(key.fields, f"{path}.")
+
+
+def test_every_key_is_documented_with_its_meaning():
+    from lossympc.network.spec import CHANNEL_MODELS
+    from lossympc.scenarios.quadrotor import QUADROTOR_SCHEMA
+    from lossympc.scenarios.schema import SCHEMA
+    from lossympc.scenarios.schema_doc import render_markdown
+
+    doc = render_markdown()
+    for path, key in _schema_keys(SCHEMA):
+        assert key.meaning, f"{path} has no meaning in SCHEMA"
+        if key.kind != "table":
+            assert f"| `{path}` |" in doc, path
+        else:
+            assert f"## [{path}]" in doc, path
+        assert set(key.schemes) <= set(SCHEMES), path
+    for name, model in CHANNEL_MODELS.items():
+        section = doc.split(f"### `{name}`", 1)[1].split("###", 1)[0]
+        for k in model.keys:
+            assert f"| `{k.name}` |" in section, (name, k.name)
+    for path, key in _schema_keys(QUADROTOR_SCHEMA):
+        if key.kind != "table":
+            assert f"| `{path}` |" in doc, path
+    # keys users could only find by reading schema.py before
+    for path in ("design.K", "design.L", "design.erpi_tau", "sets.E0", "simulation.disturbance"):
+        assert f"| `{path}` |" in doc

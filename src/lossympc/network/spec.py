@@ -345,7 +345,7 @@ def _to_file(value: Any, path: str, base_dir: str | os.PathLike | None) -> tuple
         trace = Trace.from_file(file)
     except TraceFileError as exc:
         raise TraceFileError(
-            f"{path}: {exc}; give a path relative to the scenario file, or an absolute one",
+            f"{path}: {str(exc).removesuffix('; check the path')}; give a path relative to the scenario file, or an absolute one",
             key=path,
         ) from None
     return os.fspath(file), trace
@@ -373,6 +373,8 @@ def _parse(table: Any, where: str, base_dir: str | os.PathLike | None) -> _Parse
         )
     model = _model_of(table, where)
     _check_keys(table, model, where)
+    if model.name == "trace" and ("file" in table) == ("values" in table):
+        raise _fail(where, "a trace needs exactly one of 'file' or 'values'", "give one of them")
     params: list[tuple[str, Any]] = []
     tau = T = None
     trace = None
@@ -391,12 +393,8 @@ def _parse(table: Any, where: str, base_dir: str | os.PathLike | None) -> _Parse
             T = value
         else:
             params.append((key.name, value))
-    if model.name == "trace":
-        if len(params) != 1:
-            raise _fail(where, "a trace needs exactly one of 'file' or 'values'",
-                        "give one of them")
-        if params[0][0] == "values":
-            trace = Trace(params[0][1])
+    if model.name == "trace" and params[0][0] == "values":
+        trace = Trace(params[0][1])
     return _Parsed(model.name, tuple(params), tau, T, trace)
 
 

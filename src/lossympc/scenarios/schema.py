@@ -51,6 +51,9 @@ class Key:
     ``set``, ``channel``, ``table``. ``shape`` gives the expected shape in symbols (a set's or
     vector's dimension is a 1-tuple). ``prop`` is ``"psd"`` (symmetric positive semidefinite) or
     ``"pd"`` (symmetric positive definite). ``hint`` is an example used in error messages.
+    For the reference (``docs/scenario-schema.md``): ``meaning`` says what the key is,
+    ``units`` its units, ``schemes`` the schemes that read it (empty: every scheme) and
+    ``default_text`` what an absent key means when that is not the literal ``default``.
     """
 
     kind: str
@@ -62,90 +65,165 @@ class Key:
     shape: tuple[str, ...] | None = None
     prop: str | None = None
     fields: Mapping[str, Key] = field(default_factory=dict)
+    meaning: str = ""
+    units: str = ""
+    schemes: tuple[str, ...] = ()
+    default_text: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fields", MappingProxyType(dict(self.fields)))
 
 
 _SET_HINT = "{ lower = [...], upper = [...] } or { A = [[...]], b = [...] }"
+_OF = ("output-feedback-tube", "dropout-output-feedback")
+_DROP = ("dropout-output-feedback",)
+_STATE = "units of x"
 
 
-def _set(required: bool, shape: str) -> Key:
-    return Key("set", required, _SET_HINT, shape=(shape,))
+def _set(required: bool, shape: str, meaning: str, units: str, **kw: Any) -> Key:
+    return Key("set", required, _SET_HINT, shape=(shape,), meaning=meaning, units=units, **kw)
+
+
+def _channel(link: str) -> Key:
+    name = "sensor-to-controller (S-C)" if link == "sensor" else "controller-to-actuator (C-A)"
+    return Key(
+        "channel",
+        hint=f'{link} = {{ model = "none" }}',
+        default_text='{ model = "none" } (lossless)',
+        meaning=f"the {name} link: a channel table (see Channel models); every scheme "
+        "simulates it, the dropout-output-feedback design reads its design bounds (tau, T)",
+    )
 
 
 #: The scenario schema: top-level keys and sections.
 SCHEMA: Mapping[str, Key] = MappingProxyType(
     {
-        "name": Key("str", hint='name = "my-scenario"'),
-        "description": Key("str", hint='description = "one line"', default=""),
-        "scheme": Key("choice", True, 'scheme = "tube"', choices=tuple(SCHEMES)),
+        "name": Key(
+            "str", hint='name = "my-scenario"', default_text="the file name without .toml",
+            meaning="scenario name shown in outputs and results files",
+        ),
+        "description": Key(
+            "str", hint='description = "one line"', default="",
+            meaning="one line shown by `lossympc scenarios`",
+        ),
+        "scheme": Key(
+            "choice", True, 'scheme = "tube"', choices=tuple(SCHEMES),
+            meaning="control scheme: nominal (conventional MPC (3.19), no tightening), tube "
+            "(state-feedback tube MPC, mRPI tube), output-feedback-tube (observer + tube over "
+            "lossless links), dropout-output-feedback (Sec. 2.4: GRPI/ERPI sets for lossy "
+            "S-C and C-A links)",
+        ),
         "system": Key(
             "table",
             True,
             "[system] with A, B (and C for output feedback)",
+            meaning="discrete-time plant x+ = A x + B u + w, y = C x + v (one step = one "
+            "sampling period)",
             fields={
-                "A": Key("matrix", True, "A = [[...], ...] (n x n)", shape=("n", "n")),
-                "B": Key("matrix", True, "B = [[...], ...] (n x m)", shape=("n", "m")),
-                "C": Key("matrix", False, "C = [[...]] (p x n)", shape=("p", "n")),
+                "A": Key("matrix", True, "A = [[...], ...] (n x n)", shape=("n", "n"),
+                         meaning="state matrix; (A, B) must be stabilizable"),
+                "B": Key("matrix", True, "B = [[...], ...] (n x m)", shape=("n", "m"),
+                         meaning="input matrix"),
+                "C": Key("matrix", False, "C = [[...]] (p x n)", shape=("p", "n"), schemes=_OF,
+                         meaning="output matrix; required by output-feedback schemes, (A, C) "
+                         "detectable"),
             },
         ),
         "sets": Key(
             "table",
             True,
             "[sets] with W, X, U (and V for output feedback)",
+            meaning="polytopes, each a box { lower, upper } or { A, b } meaning {x : A x <= b}",
             fields={
-                "W": _set(True, "n"),
-                "V": _set(False, "p"),
-                "X": _set(True, "n"),
-                "U": _set(True, "m"),
-                "E0": _set(False, "n"),
+                "W": _set(True, "n", "process disturbance set, w in W (the tube and dropout "
+                          "designs bound it; every scheme simulates it)", _STATE),
+                "V": _set(False, "p", "measurement noise set, v in V; required by "
+                          "output-feedback schemes", "units of y", schemes=_OF),
+                "X": _set(True, "n", "state constraint set, x in X", _STATE),
+                "U": _set(True, "m", "input constraint set, u in U", "units of u"),
+                "E0": _set(False, "n", "initial estimation error set e0 = x0 - xhat0 in E0; "
+                           "the observer sets also cover errors starting there", _STATE,
+                           schemes=_DROP, default_text="{e0} when simulation.e0 is given"),
             },
         ),
         "network": Key(
             "table",
             False,
             '[network] with sensor = { model = "bounded", tau = 2, T = 3 }',
+            meaning="the two lossy links; see Channel models below for the keys of each table",
+            default_text="both links lossless",
             fields={
-                "sensor": Key("channel", hint='sensor = { model = "none" }'),
-                "actuator": Key("channel", hint='actuator = { model = "none" }'),
+                "sensor": _channel("sensor"),
+                "actuator": _channel("actuator"),
             },
         ),
         "design": Key(
             "table",
             True,
             "[design] with Q, R, N",
+            meaning="offline design: cost weights, horizon, optional gains (lossympc's "
+            "convention: u = K x, observer A + L C)",
             fields={
-                "Q": Key("matrix", True, "Q = [[...]] (n x n)", shape=("n", "n"), prop="psd"),
-                "R": Key("matrix", True, "R = [[...]] (m x m)", shape=("m", "m"), prop="pd"),
-                "N": Key("int", True, "N = 10", minimum=1),
-                "K": Key("matrix", False, "K = [[...]] (m x n, u = K x)", shape=("m", "n")),
-                "L": Key("matrix", False, "L = [[...]] (n x p, A + L C)", shape=("n", "p")),
-                "Qo": Key("matrix", False, "Qo = [[...]] (n x n)", shape=("n", "n"), prop="psd"),
-                "Ro": Key("matrix", False, "Ro = [[...]] (p x p)", shape=("p", "p"), prop="pd"),
-                "erpi_tau": Key("int", False, "erpi_tau = 1", minimum=1),
+                "Q": Key("matrix", True, "Q = [[...]] (n x n)", shape=("n", "n"), prop="psd",
+                         meaning="state weight of the stage cost x' Q x + u' R u; also the LQR weight of K when K is not given"),
+                "R": Key("matrix", True, "R = [[...]] (m x m)", shape=("m", "m"), prop="pd",
+                         meaning="input weight of the stage cost"),
+                "N": Key("int", True, "N = 10", minimum=1, units="steps",
+                         meaning="prediction horizon"),
+                "K": Key("matrix", False, "K = [[...]] (m x n, u = K x)", shape=("m", "n"),
+                         default_text="designed (LQR of Q, R; searched by the dropout design)",
+                         meaning="state-feedback gain, u = K x (python-control's dlqr gives "
+                         "-K); A + B K must be Schur stable"),
+                "L": Key("matrix", False, "L = [[...]] (n x p, A + L C)", shape=("n", "p"),
+                         schemes=_OF,
+                         default_text="from Qo, Ro when given, else designed (searched by the "
+                         "dropout design)",
+                         meaning="observer gain, error dynamics A + L C (the sign convention "
+                         "of the thesis' observer (2.6))"),
+                "Qo": Key("matrix", False, "Qo = [[...]] (n x n)", shape=("n", "n"),
+                          prop="psd", schemes=_OF,
+                          meaning="observer weight: L from the dual Riccati equation of "
+                          "(A', C', Qo, Ro) when L is not given"),
+                "Ro": Key("matrix", False, "Ro = [[...]] (p x p)", shape=("p", "p"),
+                          prop="pd", schemes=_OF, default_text="identity (with Qo)",
+                          meaning="observer output weight of the dual Riccati equation"),
+                "erpi_tau": Key("int", False, "erpi_tau = 1", minimum=1, default=1,
+                                units="steps", schemes=_DROP,
+                                meaning="dwell time of Algorithm 2 for the ERPI set S; 1 is "
+                                "sound for a controller that re-optimizes at every received "
+                                "step, the thesis' tau+ is kept for comparison only"),
             },
         ),
         "simulation": Key(
             "table",
             True,
             "[simulation] with x0",
+            meaning="closed-loop episodes (`lossympc simulate`)",
             fields={
-                "x0": Key("vector", True, "x0 = [...] (n entries)", shape=("n",)),
-                "steps": Key("int", False, "steps = 50", default=50, minimum=1),
-                "e0": Key("vector", False, "e0 = [...] (n entries)", shape=("n",)),
-                "seed": Key("int", False, "seed = 0", minimum=0),
+                "x0": Key("vector", True, "x0 = [...] (n entries)", shape=("n",),
+                          units=_STATE, meaning="initial state; the design reports whether "
+                          "the OCP is feasible there"),
+                "steps": Key("int", False, "steps = 50", default=50, minimum=1, units="steps",
+                             meaning="length of one episode"),
+                "e0": Key("vector", False, "e0 = [...] (n entries)", shape=("n",),
+                          units=_STATE, schemes=_OF, default_text="0 (xhat0 = x0)",
+                          meaning="initial estimation error e0 = x0 - xhat0"),
+                "seed": Key("int", False, "seed = 0", minimum=0,
+                            default_text="0 (or --seed)",
+                            meaning="base seed: episode i of seed s depends only on (s, i)"),
                 "disturbance": Key(
                     "choice",
                     False,
                     'disturbance = "uniform"',
                     default="uniform",
                     choices=DISTURBANCES,
+                    meaning="how w and v are drawn: uniform in the set, or worst (a random "
+                    "vertex of the set)",
                 ),
             },
         ),
     }
-)
+)  # fmt: skip
 
 #: The two ways to write a set.
 SET_FORMS: Mapping[str, Mapping[str, Key]] = MappingProxyType(
