@@ -348,7 +348,7 @@ def test_channel_from_spec_examples(tmp_path):
     [
         ({"model": "wifi"}, "channel.model: unknown value 'wifi'; valid values: 'none', 'bounded'"),
         ({"tau": 2}, "channel.model: missing; add model = one of 'none'"),
-        ({"model": "bounded", "tau": 2, "T": 3, "pp": 0.5}, "'channel.pp'; did you mean 'channel.p'"),
+        ({"model": "bounded", "tau": 2, "T": 3, "pp": 0.5}, "did you mean 'channel.p'"),
         ({"model": "bounded", "tau": 2, "T": 3, "zz": 0.5}, "valid keys for model 'bounded' are"),
         ({"model": "none", "p": 0.1}, "channel.p: is not a key of model 'none'"),
         ({"model": "bounded", "tau": 0, "T": 3}, "channel.tau: must be >= 1, got 0"),

@@ -5,8 +5,10 @@ A channel table (``network.sensor`` / ``network.actuator`` of a scenario, ``--ch
 :meth:`ChannelSpec.parse`, against :data:`CHANNEL_MODELS`, the only table that lists the
 channel models and their keys. Everything downstream (the simulator's channel, the design
 bounds, the risk of a probabilistic link, the schema reference) reads a
-:class:`ChannelSpec`. A new channel model is a class in :mod:`lossympc.network.channels`, an
-entry of :data:`CHANNEL_MODELS` and a line in :meth:`ChannelSpec.channel`.
+:class:`ChannelSpec`. A new channel model is a class in :mod:`lossympc.network.channels` and an
+entry of :data:`CHANNEL_MODELS` (its keys and how to build it); nothing else lists models
+(the risk of a new probabilistic model also needs its run-length chain in
+:mod:`lossympc.network.risk`).
 
 The design bounds ``(tau, T)`` are those of the thesis' Assumption 1 (Sec. 2.2): ``tau`` is
 the minimum length of a run of consecutive *received* packets (every received run that is
@@ -25,7 +27,7 @@ import difflib
 import math
 import numbers
 import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -83,11 +85,13 @@ class ChannelKey:
 @dataclass(frozen=True)
 class ChannelModel:
     """One channel model: canonical ``name``, accepted ``aliases``, a one-line ``summary``,
-    its ``keys`` and whether its realizations may break every finite ``(tau, T)``."""
+    its ``keys``, ``build`` (the runtime channel of a validated spec) and whether its
+    realizations may break every finite ``(tau, T)``."""
 
     name: str
     summary: str
     keys: tuple[ChannelKey, ...]
+    build: Callable[[ChannelSpec], Channel] = field(compare=False, repr=False)
     aliases: tuple[str, ...] = ()
     probabilistic: bool = False
 
@@ -122,6 +126,7 @@ CHANNEL_MODELS: Mapping[str, ChannelModel] = MappingProxyType(
             "none",
             "lossless link: every packet is received; design bounds (1, 0)",
             (),
+            lambda s: Perfect(),
             aliases=("perfect",),
         ),
         "bounded": ChannelModel(
@@ -141,6 +146,7 @@ CHANNEL_MODELS: Mapping[str, ChannelModel] = MappingProxyType(
                     example="p = 0.556",
                 ),
             ),
+            lambda s: Bounded(s.tau, s.T, s.param("p")),
         ),
         "bernoulli": ChannelModel(
             "bernoulli",
@@ -150,6 +156,7 @@ CHANNEL_MODELS: Mapping[str, ChannelModel] = MappingProxyType(
                            required=True, example="p = 0.2"),
                 *_bound_keys(),
             ),
+            lambda s: Bernoulli(s.param("p")),
             probabilistic=True,
         ),
         "gilbert-elliott": ChannelModel(
@@ -162,6 +169,7 @@ CHANNEL_MODELS: Mapping[str, ChannelModel] = MappingProxyType(
                            required=True, example="q = 0.5"),
                 *_bound_keys(),
             ),
+            lambda s: GilbertElliott(s.param("p"), s.param("q")),
             aliases=("ge", "gilbert"),
             probabilistic=True,
         ),
@@ -176,6 +184,7 @@ CHANNEL_MODELS: Mapping[str, ChannelModel] = MappingProxyType(
                 ChannelKey("period", "int", "steps between window starts; 0 or absent: one "
                            "window", "steps", False, 0, example="period = 20"),
             ),
+            lambda s: DoS(s.param("start"), s.param("duration"), s.param("period")),
         ),
         "trace": ChannelModel(
             "trace",
@@ -188,6 +197,7 @@ CHANNEL_MODELS: Mapping[str, ChannelModel] = MappingProxyType(
                 ChannelKey("values", "bits", "the sequence itself (1 = received, 0 = lost)",
                            example="values = [1, 1, 0, 1]"),
             ),
+            lambda s: s._trace,
         ),
     }
 )
@@ -345,7 +355,8 @@ def _to_file(value: Any, path: str, base_dir: str | os.PathLike | None) -> tuple
         trace = Trace.from_file(file)
     except TraceFileError as exc:
         raise TraceFileError(
-            f"{path}: {str(exc).removesuffix('; check the path')}; give a path relative to the scenario file, or an absolute one",
+            f"{path}: {str(exc).removesuffix('; check the path')}; give a path relative to "
+            "the scenario file, or an absolute one",
             key=path,
         ) from None
     return os.fspath(file), trace
@@ -571,20 +582,7 @@ class ChannelSpec(Mapping[str, Any]):
 
     def channel(self) -> Channel:
         """The runtime packet-reception model (:mod:`lossympc.network.channels`)."""
-        if self.model == "none":
-            return Perfect()
-        if self.model == "bounded":
-            return Bounded(self.tau, self.T, self.param("p"))
-        if self.model == "bernoulli":
-            return Bernoulli(self.param("p"))
-        if self.model == "gilbert-elliott":
-            return GilbertElliott(self.param("p"), self.param("q"))
-        if self.model == "dos":
-            return DoS(self.param("start"), self.param("duration"), self.param("period"))
-        if self.model == "trace":
-            assert self._trace is not None
-            return self._trace
-        raise AssertionError(f"model {self.model!r} has no channel class")  # pragma: no cover
+        return CHANNEL_MODELS[self.model].build(self)
 
     @property
     def is_probabilistic(self) -> bool:

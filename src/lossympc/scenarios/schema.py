@@ -165,7 +165,8 @@ SCHEMA: Mapping[str, Key] = MappingProxyType(
             "convention: u = K x, observer A + L C)",
             fields={
                 "Q": Key("matrix", True, "Q = [[...]] (n x n)", shape=("n", "n"), prop="psd",
-                         meaning="state weight of the stage cost x' Q x + u' R u; also the LQR weight of K when K is not given"),
+                         meaning="state weight of the stage cost x' Q x + u' R u; also the "
+                         "LQR weight of K when K is not given"),
                 "R": Key("matrix", True, "R = [[...]] (m x m)", shape=("m", "m"), prop="pd",
                          meaning="input weight of the stage cost"),
                 "N": Key("int", True, "N = 10", minimum=1, units="steps",
