@@ -16,7 +16,6 @@ exclude_docs: |
   _hooks/
 not_in_nav: |
   network.md
-  scenario-schema.md
 
 theme:
   name: material
@@ -77,6 +76,7 @@ nav:
       - The quadrotor cascade: tutorials/quadrotor.md
   - Reference:
       - Command line: cli.md
+      - Scenario schema: scenario-schema.md
       - API:
           - Sets: api/sets.md
           - Design: api/control.md
