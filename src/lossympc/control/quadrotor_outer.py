@@ -30,6 +30,23 @@ Regulation is ``x^r = 0``.
   ``Ū = U ⊖ K Z``, terminal cost ``P`` and set ``X_f``; applied input (3.24).
 * ``"lyapunov"``: :class:`~lossympc.control.lyapunov_mpc.LyapunovMPC` on (3.11).
 
+Offset-free action (``offset_free=True``, linear schemes; Pannocchia and Rawlings 2003, Maeder,
+Borrelli and Morari 2009): the model (3.21) is augmented with a constant input-channel
+disturbance ``d`` (``Bd = B``: the units of the tube's ``wind_bound``, rad, rad, command; a
+horizontal force ``F`` is ``d = (F_x, -F_y) / (m g)``), estimated by
+:class:`~lossympc.estimation.disturbance.DisturbanceObserver` with the gain of
+:func:`~lossympc.estimation.disturbance.input_disturbance_gain`: the state estimate is the
+measured ``[p, v]`` when the S-C packet arrives and the model's prediction when it is lost
+(``step(..., received=False)``); each channel of ``dhat`` is a first-order filter with pole
+``exp(-period / estimator_time_constant)``, projected on ``|dhat_j| <= disturbance_bound``
+(default ``wind_bound``).  Target: ``u_s = -dhat``, ``x_s`` the reference with zero velocity
+(:class:`~lossympc.estimation.disturbance.SteadyStateTarget`); the MPC regulates
+``e = xhat - x^r - x_s`` with ``v = u - u_s`` in ``U`` shrunk by the estimate's box, so ``u in
+U`` whatever ``dhat``.  The tube's ``W`` becomes ``⊕_{i<=T} A^i B [-ebar, ebar]^3`` with
+``ebar = wind_bound + disturbance_bound`` and ``T = sensor_max_loss`` (longest S-C loss run),
+and ``X`` is further shrunk by the state error after ``T`` lost steps (docs/decisions.md).
+``info`` then also has ``d_hat`` and ``target_saturated``.
+
 Infeasible solves (reported as ``feasible=False``): the linear schemes apply the next input of
 the last feasible plan with its feedback, ``u = ubar_j + K (e - xbar_j)``, and once the plan is
 used up the saturated ``K e``; Lyapunov MPC applies the auxiliary law (3.43) with ``T`` and the
@@ -47,9 +64,15 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from lossympc.control.design import design_nominal, design_tube
+from lossympc.control.design import design_nominal, design_tube, tighten
 from lossympc.control.linear_mpc import LinearMPC
 from lossympc.control.lyapunov_mpc import LyapunovMPC, Method
+from lossympc.estimation.disturbance import (
+    DisturbanceModel,
+    DisturbanceObserver,
+    SteadyStateTarget,
+    input_disturbance_gain,
+)
 from lossympc.models.quadrotor import (
     QuadrotorLimits,
     QuadrotorParams,
@@ -74,6 +97,8 @@ __all__ = [
 Scheme = Literal["nominal", "tube", "lyapunov"]
 SCHEMES: tuple[str, ...] = ("nominal", "tube", "lyapunov")
 _LIN = [0, 3, 1, 4, 2, 5]  # [p, v] -> [x, vx, y, vy, z, vz]
+#: Default time constant (s) of the offset-free disturbance estimate (pole exp(-dt / tau)).
+ESTIMATOR_TIME_CONSTANT = 1.0
 
 
 # ----------------------------------------------------------------------------- references
@@ -166,9 +191,10 @@ class OuterController(ABC):
 
     @abstractmethod
     def step(
-        self, t: float, state12: np.ndarray, ref: Reference
+        self, t: float, state12: np.ndarray, ref: Reference, received: bool = True
     ) -> tuple[float, np.ndarray, dict[str, Any]]:
-        """One outer update at time ``t`` for the plant state ``state12`` (12,)."""
+        """One outer update at time ``t`` for the plant state ``state12`` (12,); ``received``
+        False: the S-C packet was lost (only controllers with an estimator accept it)."""
 
     @abstractmethod
     def reset(self) -> None:
@@ -208,6 +234,10 @@ class LinearOuter(OuterController):
         params: QuadrotorParams | None = None,
         limits: QuadrotorLimits | None = None,
         solver: Literal["daqp", "osqp"] = "daqp",
+        offset_free: bool = False,
+        estimator_time_constant: float = ESTIMATOR_TIME_CONSTANT,
+        disturbance_bound: float | None = None,
+        sensor_max_loss: int = 0,
     ) -> None:
         if scheme not in ("nominal", "tube"):
             raise ValueError(f"scheme = {scheme!r}; LinearOuter runs 'nominal' or 'tube'")
@@ -229,8 +259,35 @@ class LinearOuter(OuterController):
                 )
             xlo, xhi = xlo + rb, xhi - rb
         ulo, uhi = self.limits.linear_input_box(self.params)
-        X, U = _box(xlo, xhi), _box(ulo, uhi)
         self.U_box = (ulo, uhi)
+        self.offset_free = bool(offset_free)
+        self.estimator: DisturbanceObserver | None = None
+        extra_x: list[Zonotope] = []
+        if self.offset_free:
+            w_d = _offset_free_checks(
+                wind_bound, estimator_time_constant, disturbance_bound, sensor_max_loss, uhi
+            )
+            model = DisturbanceModel(A, B, np.eye(6), B)  # d: input-channel disturbance
+            pole = math.exp(-self.period / float(estimator_time_constant))
+            box = (-np.full(3, w_d), np.full(3, w_d))
+            self.estimator = DisturbanceObserver(
+                model, input_disturbance_gain(model, pole), d_box=box
+            )
+            # u_s = -dhat (B full column rank); the MPC's v = u - u_s lives in U (-) box
+            self.target = SteadyStateTarget(A, B, B, np.eye(6)[[0, 2, 4]], u_box=box)
+            self.estimator_pole, self.disturbance_bound = pole, w_d
+            self.sensor_max_loss = int(sensor_max_loss)
+            ulo, uhi = ulo + w_d, uhi - w_d
+            if scheme == "tube" and sensor_max_loss > 0:  # state error after lost steps
+                extra_x.append(_loss_error_set(A, B, wind_bound + w_d, sensor_max_loss - 1))
+        elif sensor_max_loss:
+            raise ValueError(
+                "sensor_max_loss > 0 needs offset_free = True: only the offset-free estimator "
+                "predicts the state across lost S-C packets"
+            )
+        X, U = _box(xlo, xhi), _box(ulo, uhi)
+        if extra_x:
+            X = tighten(X, *(z for z in extra_x))
         if scheme == "nominal":
             d = design_nominal(A, B, X, U, Q, R, N)
             self.mpc = LinearMPC(A, B, Q, R, None, N, X, U, d.X_f, solver=solver)
@@ -239,13 +296,18 @@ class LinearOuter(OuterController):
                 raise ValueError(
                     f"wind_bound = {wind_bound!r}: tube MPC needs a positive disturbance bound"
                 )
-            W = Zonotope(np.zeros(6), B * float(wind_bound))  # W = B [-w, w]^3
+            if self.offset_free:  # docs/decisions.md: W of the offset-free tube
+                W = _loss_error_set(A, B, wind_bound + self.disturbance_bound,
+                                    self.sensor_max_loss)  # fmt: skip
+            else:
+                W = Zonotope(np.zeros(6), B * float(wind_bound))  # W = B [-w, w]^3
             d = design_tube(A, B, W, X, U, Q, R, N)
             self.mpc = LinearMPC(
                 A, B, Q, R, d.P, N, d.X_bar, d.U_bar, d.X_f,
                 initial="tube", S=d.sets["Z"].set, solver=solver,
             )  # fmt: skip
         self.design = d
+        self.W = W if scheme == "tube" else None
         self.K = d.K
         self.A, self.B, self.N = A, B, int(N)
         self.reset()
@@ -254,11 +316,29 @@ class LinearOuter(OuterController):
         self.mpc.qp.reset()
         self._plan: Any = None
         self._j = 0
+        self._z: np.ndarray | None = None  # estimator prior z_{k|k-1} = [x; d]
 
-    def step(self, t, state12, ref):
-        x = _state(state12)
+    def step(self, t, state12, ref, received: bool = True):
+        """One outer update; ``received`` is False when the S-C packet of ``state12`` was lost
+        (offset-free only: the estimator then predicts; ``state12`` is not read)."""
         r = ref(float(t))
-        e = x[_LIN] - np.concatenate([r.p, r.v])[_LIN]
+        xr = np.concatenate([r.p, r.v])[_LIN]
+        u_s = np.zeros(3)
+        saturated = False
+        if self.estimator is None:
+            if not received:
+                raise ValueError(
+                    "a lost S-C packet (received=False) needs offset_free=True: without the "
+                    "estimator there is no state to control on"
+                )
+            e = _state(state12)[_LIN] - xr
+        else:
+            if self._z is None:  # x_hat_0: the initial state is known, dhat_0 = 0
+                self._z = self.estimator.initial(_state(state12)[_LIN])
+            y = _state(state12)[_LIN] if received else None
+            z = self.estimator.correct(self._z, y)
+            x_s, u_s, saturated = self.target(z[6:], np.zeros(3))
+            e = z[:6] - xr - x_s
         sol = self.mpc.solve(e)
         fallback = not sol.feasible
         if sol.feasible:
@@ -271,6 +351,9 @@ class LinearOuter(OuterController):
             else:
                 u = self.K @ e
             u = np.clip(u, *self.U_box)
+        if self.estimator is not None:
+            u = np.clip(u + u_s, *self.U_box)
+            self._z = self.estimator.predict(z, u)
         T, q = linear_input_to_plant(u, self.psi_ref, self.params)
         info = {
             "feasible": bool(sol.feasible),
@@ -281,7 +364,41 @@ class LinearOuter(OuterController):
             "u": u,
             "fallback": fallback,
         }
+        if self.estimator is not None:
+            info["d_hat"] = z[6:].copy()
+            info["target_saturated"] = saturated
         return float(T), np.asarray(q, dtype=float), info
+
+
+def _offset_free_checks(wind_bound, tau, disturbance_bound, max_loss, uhi) -> float:
+    """Validate the offset-free options; return the estimate's clip ``w_d``."""
+    if not (isinstance(tau, (int, float)) and math.isfinite(tau) and tau > 0):
+        raise ValueError(
+            f"estimator_time_constant = {tau!r} must be a positive time in seconds"
+        )
+    if isinstance(max_loss, bool) or int(max_loss) != max_loss or max_loss < 0:
+        raise ValueError(f"sensor_max_loss = {max_loss!r} must be a nonnegative integer")
+    w_d = float(wind_bound if disturbance_bound is None else disturbance_bound)
+    if not (math.isfinite(w_d) and w_d > 0):
+        raise ValueError(
+            f"disturbance_bound = {w_d!r} must be positive: it bounds the disturbance estimate "
+            "(input units) the target may cancel"
+        )
+    if np.any(w_d >= uhi):
+        raise ValueError(
+            f"disturbance_bound = {w_d:g} leaves no input: the input box half-widths are "
+            f"{np.round(uhi, 4).tolist()}; pass a smaller disturbance_bound"
+        )
+    return w_d
+
+
+def _loss_error_set(A: np.ndarray, B: np.ndarray, e_bar: float, T: int) -> Zonotope:
+    """``⊕_{i=0}^{T} A^i B [-e_bar, e_bar]^3`` as a zonotope (docs/decisions.md)."""
+    G, Ai = [], np.eye(A.shape[0])
+    for _ in range(T + 1):
+        G.append(Ai @ B * float(e_bar))
+        Ai = A @ Ai
+    return Zonotope(np.zeros(A.shape[0]), np.hstack(G))
 
 
 class LyapunovOuter(OuterController):
@@ -299,7 +416,12 @@ class LyapunovOuter(OuterController):
     def reset(self) -> None:
         self.mpc.reset()
 
-    def step(self, t, state12, ref):
+    def step(self, t, state12, ref, received: bool = True):
+        if not received:
+            raise ValueError(
+                "Lyapunov MPC has no estimator: S-C dropouts (received=False) need a linear "
+                "scheme with offset_free=True"
+            )
         x = _state(state12)
         p, v = x[:3], x[3:6]
         r = ref(float(t) + self._nodes)
@@ -345,6 +467,13 @@ def make_outer(
     schemes (tube disturbance set; state-set shift of the tracking form).
     """
     if scheme == "lyapunov":
+        if kwargs.pop("offset_free", False):
+            raise ValueError(
+                "offset_free applies to the linear schemes 'nominal' and 'tube'; Lyapunov MPC "
+                "has no disturbance estimator (set offset_free = false or change the scheme)"
+            )
+        for key in ("estimator_time_constant", "disturbance_bound", "sensor_max_loss"):
+            kwargs.pop(key, None)
         return LyapunovOuter(period, N=N, psi_ref=psi_ref, params=params, limits=limits,
                              **kwargs)  # fmt: skip
     if scheme in ("nominal", "tube"):

@@ -35,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from lossympc.models.quadrotor import thrust_direction
+from lossympc.models.quadrotor import QuadrotorParams, thrust_direction
 
 DEFAULT_FREQUENCY_RANGE = (0.5, 5.0)  # rad/s, our choice (not in the thesis)
 DEFAULT_N_SINES = 3  # sinusoids per speed component, our choice (n_k of (3.18))
@@ -272,6 +272,15 @@ class WindGust:
             np.abs(self.M2) @ env_v,
             np.abs(self.M_lin) @ env_v,
         )
+
+
+def steady_force_input(force: np.ndarray, params: QuadrotorParams | None = None) -> np.ndarray:
+    """Input-channel equivalent ``d = [F_x / (m g), -F_y / (m g), F_z / (m K_T)]`` of a steady
+    world-frame force ``F`` (3,) N on the linear model (3.21): ``B d`` is the acceleration
+    ``F / m`` (input ``[theta^r, phi^r, u_T]``, sign of (3.15))."""
+    p = params or QuadrotorParams()
+    F = np.asarray(force, dtype=float).reshape(3)
+    return np.array([F[0] / (p.mass * p.g), -F[1] / (p.mass * p.g), F[2] / (p.mass * p.K_T)])
 
 
 class LinearDisturbanceSet(NamedTuple):

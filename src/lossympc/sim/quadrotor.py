@@ -52,7 +52,7 @@ from lossympc.control.quadrotor_outer import (
 )
 from lossympc.models import quadrotor as quad
 from lossympc.models.quadrotor import QuadrotorParams
-from lossympc.models.wind import WindGust
+from lossympc.models.wind import WindGust, steady_force_input
 
 __all__ = [
     "INNER_DT",
@@ -115,6 +115,20 @@ def _force_fn(thrust_d):
     return force
 
 
+def _plus_force(force_fn, F: np.ndarray):
+    Fx, Fy, Fz = (float(v) for v in F)
+
+    def force(t: float, x: np.ndarray) -> tuple[float, float, float]:
+        a, b, c = force_fn(t, x)
+        return (a + Fx, b + Fy, c + Fz)
+
+    return force
+
+
+def _plus_input(input_d, d_lin: np.ndarray):
+    return lambda t: input_d(t) + d_lin
+
+
 def simulate(
     outer: OuterController,
     ref: Reference,
@@ -131,8 +145,16 @@ def simulate(
     kinematics: quad.Kinematics = "exact",
     params: QuadrotorParams | None = None,
     attrs: dict[str, Any] | None = None,
+    wind_force: np.ndarray | None = None,
+    sensor: np.ndarray | None = None,
 ) -> xr.Dataset:
     """Closed-loop run of ``outer`` (built for the period ``ratio * inner_dt``) on ``ref``.
+
+    ``wind_force``: a steady wind force (3,) N, world frame, added to the gusts' force (on the
+    linear plant of ``attitude = "perfect"``: its input-channel equivalent
+    :func:`lossympc.models.wind.steady_force_input`).  ``sensor``: the S-C reception pattern,
+    one bool per outer update (True: the outer loop gets ``[p, v]``; False: its estimator
+    predicts; needs an offset-free outer controller), e.g. ``Bounded(2, 3).sample(n, rng)``.
 
     ``p0``, ``v0``: initial position and velocity (level attitude, zero rates). ``wind``:
     a :class:`WindGust` (None: no wind). ``inner``: the attitude controller (default gains;
@@ -164,6 +186,22 @@ def simulate(
     wind = wind or WindGust.zero()
     thrust_d, torque_d, input_d = _wind_functions(wind)
     force_fn = _force_fn(thrust_d)
+    n_outer = -(-K // ratio)
+    if sensor is not None:
+        sensor = np.asarray(sensor, dtype=bool).reshape(-1)
+        if sensor.size < n_outer:
+            raise ValueError(
+                f"sensor has {sensor.size} entries but the run has {n_outer} outer updates; "
+                "pass one reception flag per outer update"
+            )
+    if wind_force is not None:
+        F = np.asarray(wind_force, dtype=float).reshape(3)
+        if not np.all(np.isfinite(F)):
+            raise ValueError(f"wind_force = {wind_force!r} must be a finite 3-vector (N)")
+        if np.any(F != 0):
+            force_fn = _plus_force(force_fn, F)
+            d_lin = steady_force_input(F, params)
+            input_d = _plus_input(input_d, d_lin)
     torque_fn = lambda t, x: torque_d(t)  # noqa: E731
     linear_plant = attitude == "perfect" and outer.model == "linear"
     if linear_plant:
@@ -182,6 +220,8 @@ def simulate(
     solve_time = np.full(K, np.nan)
     stability = np.full(K, np.nan)
     updated = np.zeros(K, dtype=bool)
+    received = np.ones(K, dtype=bool)
+    d_hat = np.full((K, 3), np.nan)
     t_all = np.arange(K) * inner_dt
     refs = ref(t_all)
     rec["p_ref"][:] = refs.p
@@ -194,9 +234,17 @@ def simulate(
         if linear_plant:
             x[[0, 3, 1, 4, 2, 5]] = xl
         if k % ratio == 0:
-            T, q_ref, info = outer.step(t, x, ref)
+            if sensor is None:
+                T, q_ref, info = outer.step(t, x, ref)
+            else:
+                got = bool(sensor[k // ratio])
+                T, q_ref, info = outer.step(t, x, ref, received=got)
             att_ref.update(t, q_ref)
             updated[k] = True
+        if sensor is not None:
+            received[k] = bool(sensor[k // ratio])
+        if "d_hat" in info:
+            d_hat[k] = info["d_hat"]
         if attitude == "perfect":
             x[6:9], x[9:12] = q_ref, 0.0
         rec["p"][k], rec["v"][k] = x[:3], x[3:6]
@@ -245,9 +293,16 @@ def simulate(
             "solve_time": ("k", solve_time),
             "stability": ("k", stability),
             "outer_update": ("k", updated),
+            "received": ("k", received),
+            "d_hat": (vec, d_hat),
         },
         coords=coords,
     )
+    ds["d_hat"].attrs.update(
+        description="offset-free disturbance estimate (input channels theta^r, phi^r, u_T; "
+        "indexed x, y, z), NaN without offset-free action"
+    )
+    ds["received"].attrs["description"] = "S-C packet of the current outer period received"
     ds["p"].attrs["units"] = "m"
     ds["v"].attrs["units"] = "m/s"
     ds["euler"].attrs.update(units="rad", description="(roll, pitch, yaw) about x, y, z")

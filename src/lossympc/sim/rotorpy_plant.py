@@ -64,8 +64,9 @@ m/s, world frame) or any RotorPy wind profile (an object with ``update(t, positi
 e.g. ``SinusoidWind``; ``DrydenGust`` where RotorPy's optional ``torch`` is installed); the
 wind at ``t_k`` and ``p_k`` is held over step ``k``.  It acts through RotorPy's aerodynamic
 model (parasitic and rotor drag, induced inflow, translational lift), so it only has an effect
-with ``aero=True`` (the default).  None of the outer schemes has integral action: a constant
-wind leaves a steady offset (about 0.1 m at 2 m/s on the Hummingbird).
+with ``aero=True`` (the default).  Without ``offset_free=True`` (an outer-loop option, see
+:mod:`lossympc.control.quadrotor_outer`) none of the outer schemes has integral action and a
+constant wind leaves a steady offset.
 
 Determinism.  With the built-in vehicles (``motor_noise_std = 0``) a run is deterministic.
 RotorPy draws motor noise from NumPy's global generator, so a custom vehicle with motor noise
@@ -360,6 +361,7 @@ def simulate_rotorpy(
     thrust_margin: float = THRUST_MARGIN,
     wind_bound: float = TUBE_WIND_BOUND,
     attrs: dict[str, Any] | None = None,
+    sensor: np.ndarray | None = None,
     **outer_options: Any,
 ) -> xr.Dataset:
     """Fly ``scheme`` on RotorPy's ``vehicle`` along ``ref`` for ``duration`` seconds.
@@ -370,7 +372,9 @@ def simulate_rotorpy(
     :class:`~lossympc.control.quadrotor_outer.OuterController` of that period.  ``p0``,
     ``v0``: initial position and velocity (level, zero rates, rotors at hover speed).
     ``wind``: see the module docstring.  ``aero``, ``integrator_kwargs``: RotorPy
-    ``Multirotor`` options.  Returns the Dataset of the module docstring.
+    ``Multirotor`` options.  ``sensor``: S-C reception pattern, one bool per outer update (a
+    lost packet makes the offset-free outer loop predict; see
+    :func:`lossympc.sim.quadrotor.simulate`).  Returns the Dataset of the module docstring.
     """
     if isinstance(ratio, bool) or int(ratio) != ratio or ratio < 1:
         raise ValueError(f"ratio = {ratio!r} must be a positive integer (outer/RotorPy steps)")
@@ -410,6 +414,15 @@ def simulate_rotorpy(
     w_lo, w_hi = vehicle_obj.rotor_speed_min, vehicle_obj.rotor_speed_max
 
     K = int(round(duration / dt_inner))
+    if sensor is not None:
+        sensor = np.asarray(sensor, dtype=bool).reshape(-1)
+        if sensor.size < -(-K // ratio):
+            raise ValueError(
+                f"sensor has {sensor.size} entries but the run has {-(-K // ratio)} outer "
+                "updates; pass one reception flag per outer update"
+            )
+    received = np.ones(K, dtype=bool)
+    d_hat = np.full((K, 3), np.nan)
     rec = {name: np.full((K, 3), np.nan) for name in _RECORDED}
     rotor = np.full((K, n_rot), np.nan)
     thrust = np.full(K, np.nan)
@@ -430,9 +443,16 @@ def simulate_rotorpy(
         t = k * dt_inner
         x12 = state12_from_rotorpy(state)
         if k % ratio == 0:
-            T, q_ref, info = outer.step(t, x12, ref)
+            if sensor is None:
+                T, q_ref, info = outer.step(t, x12, ref)
+            else:
+                T, q_ref, info = outer.step(t, x12, ref, received=bool(sensor[k // ratio]))
             control = {"cmd_thrust": float(T), "cmd_q": quat_from_euler(q_ref)}
             updated[k] = True
+        if sensor is not None:
+            received[k] = bool(sensor[k // ratio])
+        if "d_hat" in info:
+            d_hat[k] = info["d_hat"]
         state["wind"] = np.asarray(profile.update(t, state["x"]), dtype=float).reshape(3)
         cmd = np.clip(vehicle_obj.get_cmd_motor_speeds(state, control), w_lo, w_hi)
         rec["p"][k], rec["v"][k] = x12[:3], x12[3:6]
@@ -467,9 +487,12 @@ def simulate_rotorpy(
             "solve_time": ("k", solve_time),
             "stability": ("k", stability),
             "outer_update": ("k", updated),
+            "received": ("k", received),
+            "d_hat": (vec, d_hat),
         },
         coords={"k": np.arange(K), "axis": _AXES, "rotor": np.arange(n_rot)},
     )
+    ds["d_hat"].attrs["description"] = "offset-free disturbance estimate (input channels)"
     ds["p"].attrs["units"] = "m"
     ds["v"].attrs["units"] = "m/s"
     ds["euler"].attrs.update(units="rad", description="(roll, pitch, yaw) about x, y, z")
