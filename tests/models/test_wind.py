@@ -180,3 +180,15 @@ def test_dryden_validates():
                     ({"n_sines": 0}, "n_sines")]:  # fmt: skip
         with pytest.raises(ValueError, match=msg):
             WindGust.dryden(rng, 0.5, **kw)
+
+
+def test_steady_force_input_is_the_force_through_b():
+    """``B_c d = F / m`` in the velocity rows of (3.15), for the thesis' and another vehicle."""
+    from lossympc.models.wind import steady_force_input
+
+    for params in (qd.QuadrotorParams(), qd.QuadrotorParams(mass=0.5, K_T=0.9)):
+        F = np.array([1.5, -2.0, 0.7])
+        d = steady_force_input(F, params)
+        _, Bc = qd.linear_continuous(params)
+        acc = (Bc @ d)[[1, 3, 5]]
+        np.testing.assert_allclose(acc, F / params.mass, rtol=1e-12)

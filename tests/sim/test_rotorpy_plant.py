@@ -129,3 +129,49 @@ def test_wind_specs_and_errors(monkeypatch):
     monkeypatch.setitem(sys.modules, "rotorpy.vehicles.crazyflie_params", None)
     with pytest.raises(ValueError, match=r"pip install 'lossympc\[rotorpy\]'"):
         vehicle_params("crazyflie")
+
+
+# ----------------------------------------------------------------- offset-free (issue 14)
+def _last_second(ds) -> float:
+    t = ds["t"].values
+    return float(_error(ds)[t >= t[-1] - 1.0 + 1e-9].mean())
+
+
+@pytest.mark.parametrize("scheme", ["nominal", "tube"])
+def test_offset_free_holds_hover_in_a_steady_2ms_wind(scheme):
+    """Steady 2 m/s wind along x, no gusts, 4 s from the hover point at 20 Hz.  Measured:
+    without 0.124 m (nominal) / 0.118 m (tube), with 0.008 / 0.007 m."""
+    kw = dict(duration=4.0, ratio=5, wind=[2.0, 0.0, 0.0])
+    plain = simulate_rotorpy(scheme, HoverReference(), **kw)
+    free = simulate_rotorpy(scheme, HoverReference(), offset_free=True, **kw)
+    assert _last_second(plain) >= 0.1
+    assert _last_second(free) <= 0.02
+    assert np.isfinite(free["d_hat"].values[-1]).all() and free["d_hat"].values[-1, 0] > 0
+    if scheme == "tube":
+        assert free["feasible"].values[free["outer_update"].values].all()
+        lim = 0.5 + 1e-9  # ANGLE_LIMIT
+        assert (np.abs(free["euler_ref"].values[:, :2]) <= lim).all()
+
+
+def test_offset_free_rotorpy_with_bounded_sc_dropouts():
+    from lossympc.network.channels import Bounded
+
+    sensor = Bounded(2, 3).sample(80, np.random.default_rng(2))
+    assert (~sensor).sum() > 15
+    ds = simulate_rotorpy("nominal", HoverReference(), duration=4.0, ratio=5,
+                          wind=[2.0, 0.0, 0.0], offset_free=True, sensor=sensor)  # fmt: skip
+    assert not ds["received"].values.all()
+    assert _last_second(ds) <= 0.05
+
+
+def test_rotorpy_hover_scenario_with_offset_free_holds_within_5cm():
+    """``lossympc simulate rotorpy-hover --set control.offset_free=true``: its own gusts of up
+    to 2 m/s, 10 s; measured max error over the last tenth 0.044 m (0.196 m without)."""
+    from lossympc.scenarios import load_scenario
+    from lossympc.sim.quadrotor_scenario import run_quadrotor_scenario
+
+    ds, row = run_quadrotor_scenario(load_scenario("rotorpy-hover", ["control.offset_free=true"]))
+    t = ds["t"].values
+    err = _error(ds)[t >= 0.9 * t[-1] - 1e-9]
+    assert err.max() <= 0.05
+    assert row["offset_free"] is True and row["infeasible_fraction"] == 0.0

@@ -39,7 +39,8 @@ horizontal force ``F`` is ``d = (F_x, -F_y) / (m g)``), estimated by
 measured ``[p, v]`` when the S-C packet arrives and the model's prediction when it is lost
 (``step(..., received=False)``); each channel of ``dhat`` is a first-order filter with pole
 ``exp(-period / estimator_time_constant)``, projected on ``|dhat_j| <= disturbance_bound``
-(default ``wind_bound``).  Target: ``u_s = -dhat``, ``x_s`` the reference with zero velocity
+(scalar or one per channel; default ``wind_bound``).  Target: ``u_s = -dhat``, ``x_s`` the
+reference with zero velocity
 (:class:`~lossympc.estimation.disturbance.SteadyStateTarget`); the MPC regulates
 ``e = xhat - x^r - x_s`` with ``v = u - u_s`` in ``U`` shrunk by the estimate's box, so ``u in
 U`` whatever ``dhat``.  The tube's ``W`` becomes ``⊕_{i<=T} A^i B [-ebar, ebar]^3`` with
@@ -236,7 +237,7 @@ class LinearOuter(OuterController):
         solver: Literal["daqp", "osqp"] = "daqp",
         offset_free: bool = False,
         estimator_time_constant: float = ESTIMATOR_TIME_CONSTANT,
-        disturbance_bound: float | None = None,
+        disturbance_bound: float | np.ndarray | None = None,
         sensor_max_loss: int = 0,
     ) -> None:
         if scheme not in ("nominal", "tube"):
@@ -269,7 +270,7 @@ class LinearOuter(OuterController):
             )
             model = DisturbanceModel(A, B, np.eye(6), B)  # d: input-channel disturbance
             pole = math.exp(-self.period / float(estimator_time_constant))
-            box = (-np.full(3, w_d), np.full(3, w_d))
+            box = (-w_d, w_d.copy())
             self.estimator = DisturbanceObserver(
                 model, input_disturbance_gain(model, pole), d_box=box
             )
@@ -378,25 +379,28 @@ def _offset_free_checks(wind_bound, tau, disturbance_bound, max_loss, uhi) -> fl
         )
     if isinstance(max_loss, bool) or int(max_loss) != max_loss or max_loss < 0:
         raise ValueError(f"sensor_max_loss = {max_loss!r} must be a nonnegative integer")
-    w_d = float(wind_bound if disturbance_bound is None else disturbance_bound)
-    if not (math.isfinite(w_d) and w_d > 0):
+    raw = wind_bound if disturbance_bound is None else disturbance_bound
+    w_d = np.array(np.broadcast_to(np.asarray(raw, dtype=float), (3,)))
+    if not (np.all(np.isfinite(w_d)) and np.all(w_d > 0)):
         raise ValueError(
-            f"disturbance_bound = {w_d!r} must be positive: it bounds the disturbance estimate "
-            "(input units) the target may cancel"
+            f"disturbance_bound = {raw!r} must be positive (a scalar or one per input channel): "
+            "it bounds the disturbance estimate (input units) the target may cancel"
         )
     if np.any(w_d >= uhi):
         raise ValueError(
-            f"disturbance_bound = {w_d:g} leaves no input: the input box half-widths are "
-            f"{np.round(uhi, 4).tolist()}; pass a smaller disturbance_bound"
+            f"disturbance_bound = {np.round(w_d, 4).tolist()} leaves no input: the input box "
+            f"half-widths are {np.round(uhi, 4).tolist()}; pass a smaller disturbance_bound"
         )
     return w_d
 
 
-def _loss_error_set(A: np.ndarray, B: np.ndarray, e_bar: float, T: int) -> Zonotope:
-    """``⊕_{i=0}^{T} A^i B [-e_bar, e_bar]^3`` as a zonotope (docs/decisions.md)."""
+def _loss_error_set(A: np.ndarray, B: np.ndarray, e_bar: Any, T: int) -> Zonotope:
+    """``⊕_{i=0}^{T} A^i B [-e_bar, e_bar]`` (``e_bar`` scalar or (3,)) as a zonotope
+    (docs/decisions.md)."""
+    e_bar = np.broadcast_to(np.asarray(e_bar, dtype=float), (B.shape[1],))
     G, Ai = [], np.eye(A.shape[0])
     for _ in range(T + 1):
-        G.append(Ai @ B * float(e_bar))
+        G.append(Ai @ B * e_bar)
         Ai = A @ Ai
     return Zonotope(np.zeros(A.shape[0]), np.hstack(G))
 

@@ -10,6 +10,11 @@ A quadrotor scenario names an experiment of section 3.4 rather than a linear sys
     scheme = "tube"        # "nominal" | "tube" | "lyapunov"
     N = 20                 # horizon in outer periods (default 20; the thesis gives none)
     tube_bound = 0.5       # optional: the tube's disturbance bound (input channels)
+    offset_free = false    # true: disturbance estimator + target (nominal / tube only); the
+                           # two keys below are ignored while it is false
+    estimator_time_constant = 1.0  # offset_free only: s, pole exp(-dt / tau) of dhat
+                                   # (default 1.0 nonlinear plant, 0.5 RotorPy)
+    disturbance_bound = 0.3        # offset_free only: |dhat_j| clip (input channels)
 
     [wind]
     bound = 0.5            # the thesis' T_d bar (N); RotorPy plant: wind speed bound (m/s)
@@ -17,6 +22,12 @@ A quadrotor scenario names an experiment of section 3.4 rather than a linear sys
     model = "gust"         # "gust" (3.18) | "dryden" (bounded Dryden turbulence)
     length_scale = 116.0   # dryden only: turbulence scale L (m)
     airspeed = 5.0         # dryden only: airspeed V (m/s); correlation time L / V
+    mean = [4.0, -3.0, 0.0]  # steady wind on top of the gusts: nonlinear plant a force (N,
+                             # world frame); RotorPy a wind velocity (m/s, world frame)
+
+    [network]
+    sensor = { model = "bounded", tau = 2, T = 3 }  # S-C link of the outer loop
+                           # (lossy links need offset_free = true: the estimator predicts)
 
     [simulation]
     setup = "tracking"     # "regulation" (3.4.1: to the origin) | "tracking" (3.41)
@@ -34,7 +45,12 @@ Defaults follow the setup: regulation starts at ``p0 = (0.5, 0.3, 0)``, ``v0 = 0
 perfect attitude for 10 s; tracking at ``p0 = (11, 0, 20)``, ``v0 = (0, 2, 0)`` with the
 sliding-mode loop for 60 s.  The tube's disturbance bound defaults to ``wind.bound`` on the
 nonlinear plant and to the RotorPy plant's own default on ``"rotorpy"`` (whose wind is a wind
-speed, not a force).  Errors are :class:`~lossympc.errors.ScenarioError` with one line naming
+speed, not a force).  With ``offset_free`` the tube's bound on the nonlinear plant defaults to
+``wind.bound`` plus the largest input-channel component of ``wind.mean``
+(:func:`lossympc.models.wind.steady_force_input`), and ``disturbance_bound`` to the tube's
+bound (nonlinear plant) or to 40 % of each input channel's half-width (RotorPy,
+:data:`lossympc.sim.rotorpy_plant.DISTURBANCE_FRACTION`).
+Errors are :class:`~lossympc.errors.ScenarioError` with one line naming
 the key and the fix, as for the linear schema (:mod:`lossympc.scenarios.schema`).
 """
 
@@ -52,6 +68,7 @@ import numpy as np
 
 from lossympc.errors import ScenarioError
 from lossympc.models.wind import DRYDEN_AIRSPEED, DRYDEN_LENGTH_SCALE
+from lossympc.network.channels import ChannelSpecError, channel_from_spec
 from lossympc.scenarios.schema import _fail, _suggest, _unknown_key, _what
 
 __all__ = [
@@ -64,6 +81,7 @@ __all__ = [
     "VEHICLES",
     "is_quadrotor",
     "parse_quadrotor_scenario",
+    "sensor_max_loss",
 ]
 
 SCHEMES = ("nominal", "tube", "lyapunov")
@@ -93,7 +111,8 @@ _P_MAX, _V_MAX = 100.0, 10.0  # Table 3.2 state box half-widths
 class QKey:
     """One allowed key of the quadrotor schema.
 
-    ``kind``: ``str``, ``choice``, ``int``, ``float``, ``vec3`` or ``table``.  ``low``/``high``
+    ``kind``: ``str``, ``choice``, ``int``, ``float``, ``bool``, ``vec3``, ``channel`` (a
+    :func:`~lossympc.network.channels.channel_from_spec` table) or ``table``.  ``low``/``high``
     bound numbers (``low_open``: strictly greater than ``low``); ``hint`` is an example.
     """
 
@@ -123,6 +142,12 @@ QUADROTOR_SCHEMA: Mapping[str, QKey] = MappingProxyType(
                 "scheme": QKey("choice", True, 'scheme = "tube"', choices=SCHEMES),
                 "N": QKey("int", hint="N = 20", default=20, low=1),
                 "tube_bound": QKey("float", hint="tube_bound = 0.5", low=0.0, low_open=True),
+                # offset-free action (issue 14); defaults keep the thesis scenarios unchanged
+                "offset_free": QKey("bool", hint="offset_free = true", default=False),
+                "estimator_time_constant": QKey("float", hint="estimator_time_constant = 1.0",
+                                                low=0.0, low_open=True, high=1e3),
+                "disturbance_bound": QKey("float", hint="disturbance_bound = 0.3", low=0.0,
+                                          low_open=True),
             }),
         ),
         "wind": QKey(
@@ -136,6 +161,13 @@ QUADROTOR_SCHEMA: Mapping[str, QKey] = MappingProxyType(
                                      low_open=True, high=1e5),
                 "airspeed": QKey("float", hint="airspeed = 5.0", low=0.0, low_open=True,
                                  high=1e3),
+                "mean": QKey("vec3", hint="mean = [2.0, 0.0, 0.0]"),
+            }),
+        ),
+        "network": QKey(
+            "table", hint='[network] with sensor = { model = "bounded", tau = 2, T = 3 }',
+            fields=MappingProxyType({
+                "sensor": QKey("channel", hint='sensor = { model = "bounded", tau = 2, T = 3 }'),
             }),
         ),
         "simulation": QKey(
@@ -167,7 +199,11 @@ class QuadrotorScenario:
     """A validated quadrotor scenario; build it with :func:`lossympc.scenarios.load_scenario`.
 
     ``tube_bound`` is the tube design's disturbance bound (None: the plant's default, see the
-    module docstring); ``vehicle`` is None on the nonlinear plant.  ``p0``/``v0`` are
+    module docstring); ``offset_free``, ``estimator_time_constant`` (s), ``disturbance_bound``
+    and ``estimator_time_constant`` (None: the plant's default) configure the offset-free
+    outer loop; ``wind_mean`` (3,) is the steady wind
+    (N on the nonlinear plant, m/s on RotorPy); ``sensor`` the S-C channel table or None;
+    ``vehicle`` is None on the nonlinear plant.  ``p0``/``v0`` are
     read-only (3,) arrays.  ``raw`` is the validated TOML dict (after overrides);
     ``source`` the built-in name or file path.  Run it with
     :func:`lossympc.sim.quadrotor_scenario.run_quadrotor_scenario`.
@@ -194,6 +230,11 @@ class QuadrotorScenario:
     wind_model: str = "gust"
     wind_length_scale: float = DRYDEN_LENGTH_SCALE
     wind_airspeed: float = DRYDEN_AIRSPEED
+    offset_free: bool = False
+    estimator_time_constant: float | None = None
+    disturbance_bound: float | None = None
+    wind_mean: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sensor: dict[str, Any] | None = None
 
     @property
     def inner_dt(self) -> float:
@@ -271,6 +312,18 @@ def _to_value(value: Any, path: str, spec: QKey) -> Any:
             )
         out.setflags(write=False)
         return out
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise _fail(path, f"expected true or false, got {_what(value)}", f"write {spec.hint}")
+        return value
+    if spec.kind == "channel":
+        if not isinstance(value, dict):
+            raise _fail(path, f"expected a channel table, got {_what(value)}", f"write {spec.hint}")
+        try:
+            channel_from_spec(value)
+        except ChannelSpecError as exc:
+            raise _fail(path, str(exc), f"write e.g. {spec.hint}") from None
+        return dict(value)
     raise AssertionError(spec.kind)  # pragma: no cover
 
 
@@ -326,6 +379,7 @@ def _check_semantics(typed: dict[str, Any]) -> None:
                     "only applies to wind.model = 'dryden'",
                     'remove it, or set wind.model = "dryden"',
                 )
+    _check_offset_free(control, typed.get("network", {}))
     bound = wind.get("bound", QUADROTOR_SCHEMA["wind"].fields["bound"].default)
     if (control["scheme"] == "tube" and model == "nonlinear" and bound == 0
             and "tube_bound" not in control):  # fmt: skip
@@ -334,6 +388,46 @@ def _check_semantics(typed: dict[str, Any]) -> None:
             "is 0 but scheme 'tube' needs a positive disturbance bound for its tube",
             "set wind.bound > 0 or control.tube_bound > 0",
         )
+
+
+def _check_offset_free(control: dict[str, Any], network: dict[str, Any]) -> None:
+    on = control.get("offset_free", False)
+    if on and control["scheme"] == "lyapunov":
+        raise _fail(
+            "control.offset_free",
+            "applies to the linear schemes 'nominal' and 'tube' (Lyapunov MPC has no estimator)",
+            'set offset_free = false or scheme = "tube"',
+        )
+    # estimator_time_constant / disturbance_bound are ignored while offset_free = false, so
+    # that --set control.offset_free=false flies the baseline of an offset-free scenario
+    sensor = network.get("sensor")
+    if sensor is None:
+        return
+    channel = channel_from_spec(sensor)
+    if channel.design_bounds == (1, 0) and channel.expected_drop_rate() == 0:
+        return
+    if not on:
+        raise _fail(
+            "network.sensor",
+            "a lossy S-C link needs control.offset_free = true (its estimator predicts the "
+            "state across lost packets)",
+            'set control.offset_free = true or sensor = { model = "none" }',
+        )
+    if control["scheme"] == "tube" and channel.design_bounds is None:
+        raise _fail(
+            "network.sensor",
+            f"model '{sensor['model']}' bounds no loss run, so the tube cannot cover it",
+            'use a channel with a longest loss run (model = "bounded" with T, dos, trace)',
+        )
+
+
+def sensor_max_loss(scenario: QuadrotorScenario) -> int:
+    """Longest S-C loss run the tube must cover (``T`` of the channel's design bounds; 0 for a
+    perfect or absent link, or a channel with no bound)."""
+    if scenario.sensor is None:
+        return 0
+    bounds = channel_from_spec(scenario.sensor).design_bounds
+    return 0 if bounds is None else int(bounds[1])
 
 
 # --------------------------------------------------------------------------- entry point
@@ -389,4 +483,15 @@ def parse_quadrotor_scenario(
         vehicle=plant.get("vehicle", "hummingbird") if model == "rotorpy" else None,
         raw=raw,
         source=source,
+        offset_free=control.get("offset_free", False),
+        estimator_time_constant=control.get("estimator_time_constant"),
+        disturbance_bound=control.get("disturbance_bound"),
+        wind_mean=wind["mean"] if "mean" in wind else _zero3(),
+        sensor=typed.get("network", {}).get("sensor"),
     )
+
+
+def _zero3() -> np.ndarray:
+    a = np.zeros(3)
+    a.setflags(write=False)
+    return a

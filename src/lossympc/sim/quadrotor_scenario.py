@@ -5,8 +5,11 @@
 build it (same outer controller, reference, initial state and wind draw), with the scenario's
 ratio, duration, initial state and attitude mode.  ``plant.model = "rotorpy"`` runs
 :func:`lossympc.sim.rotorpy_plant.simulate_rotorpy`; its wind is a gusty wind *velocity*
-(m/s, world frame) whose every component stays within ``wind.bound``
-(:class:`GustWindProfile`), acting through RotorPy's drag model.
+(m/s, world frame) whose every component stays within ``wind.bound`` of ``wind.mean``
+(:class:`GustWindProfile`), acting through RotorPy's drag model.  On the nonlinear plant
+``wind.mean`` is a steady world-frame force (N).  ``control.offset_free`` builds the outer loop
+with its disturbance estimator (:mod:`lossympc.control.quadrotor_outer`); ``network.sensor``
+drops S-C packets of the outer loop (:func:`sensor_pattern`).
 """
 
 from __future__ import annotations
@@ -18,10 +21,17 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from lossympc.control.quadrotor_outer import CircleReference, HoverReference, Reference, make_outer
+from lossympc.control.quadrotor_outer import (
+    ESTIMATOR_TIME_CONSTANT,
+    CircleReference,
+    HoverReference,
+    Reference,
+    make_outer,
+)
 from lossympc.errors import LossyMPCError
-from lossympc.models.wind import WindGust
-from lossympc.scenarios.quadrotor import QuadrotorScenario
+from lossympc.models.wind import WindGust, steady_force_input
+from lossympc.network.channels import channel_from_spec
+from lossympc.scenarios.quadrotor import QuadrotorScenario, sensor_max_loss
 from lossympc.sim.quadrotor import INNER_DT, simulate, summarize
 
 __all__ = [
@@ -31,6 +41,7 @@ __all__ = [
     "reference_of",
     "run_quadrotor_flights",
     "run_quadrotor_scenario",
+    "sensor_pattern",
     "wind_of",
 ]
 
@@ -44,24 +55,30 @@ class GustWindProfile:
     """A RotorPy wind profile (``update(t, position) -> (3,)`` m/s) from a :class:`WindGust`
     with three speed components (one per world axis), each bounded by the gust's bound."""
 
-    def __init__(self, gust: WindGust) -> None:
+    def __init__(self, gust: WindGust, mean: np.ndarray | None = None) -> None:
         if gust.static.shape != (3,):
             raise ValueError(f"gust has {gust.static.shape[0]} speed components; pass 3 (x, y, z)")
         self.gust = gust
+        m = np.zeros(3) if mean is None else np.asarray(mean, dtype=float).reshape(3)
+        if not np.all(np.isfinite(m)):
+            raise ValueError(f"mean = {mean!r} must be a finite wind velocity 3-vector (m/s)")
+        self.mean = m
 
     @classmethod
     def sample(
-        cls, rng: np.random.Generator, bound: float, model: str = "gust", **dryden: float
-    ) -> GustWindProfile:
+        cls, rng: np.random.Generator, bound: float, model: str = "gust",
+        mean: np.ndarray | None = None, **dryden: float,
+    ) -> GustWindProfile:  # fmt: skip
         """Random gust (3.18), or bounded Dryden turbulence (``model = "dryden"``, keywords
-        of :meth:`WindGust.dryden`), per axis, ``|v_j(t)| <= bound`` for every ``t``."""
+        of :meth:`WindGust.dryden`), per axis, ``|v_j(t) - mean_j| <= bound`` for every ``t``,
+        on top of the steady wind ``mean`` (3,) m/s (default none)."""
         mats = {"M1": np.zeros((1, 3)), "M2": np.zeros((3, 3)), "M_lin": np.eye(3)}
         if model == "dryden":
-            return cls(WindGust.dryden(rng, 0.0, input_bound=bound, **mats, **dryden))
-        return cls(WindGust.sample(rng, 0.0, input_bound=bound, **mats))
+            return cls(WindGust.dryden(rng, 0.0, input_bound=bound, **mats, **dryden), mean)
+        return cls(WindGust.sample(rng, 0.0, input_bound=bound, **mats), mean)
 
     def update(self, t: float, position: np.ndarray) -> np.ndarray:
-        return np.asarray(self.gust.speed(float(t)), dtype=float).reshape(3)
+        return np.asarray(self.gust.speed(float(t)), dtype=float).reshape(3) + self.mean
 
 
 def reference_of(scenario: QuadrotorScenario) -> Reference:
@@ -95,19 +112,49 @@ def _attrs(sc: QuadrotorScenario) -> dict[str, Any]:
         "wind_model": sc.wind_model,
         "seed": int(sc.seed),
         "N": int(sc.N),
+        "offset_free": int(sc.offset_free),
+        "wind_mean": [float(v) for v in sc.wind_mean],
+    }
+
+
+def sensor_pattern(sc: QuadrotorScenario) -> np.ndarray | None:
+    """The S-C reception pattern (one bool per outer update) of ``network.sensor``, drawn from
+    ``default_rng([seed, 1])`` (None: no S-C link modelled)."""
+    if sc.sensor is None:
+        return None
+    n_outer = -(-sc.steps // sc.ratio)
+    return channel_from_spec(sc.sensor).sample(n_outer, np.random.default_rng([int(sc.seed), 1]))
+
+
+def _offset_free_options(sc: QuadrotorScenario, default_bound: float | None) -> dict[str, Any]:
+    if not sc.offset_free:
+        return {}
+    bound = default_bound if sc.disturbance_bound is None else sc.disturbance_bound
+    return {
+        "offset_free": True,
+        "estimator_time_constant": (
+            sc.estimator_time_constant
+            if sc.estimator_time_constant is not None
+            else (None if sc.plant == "rotorpy" else ESTIMATOR_TIME_CONSTANT)
+        ),
+        "disturbance_bound": bound,
+        "sensor_max_loss": sensor_max_loss(sc) if sc.scheme == "tube" else 0,
     }
 
 
 def _run_nonlinear(sc: QuadrotorScenario) -> xr.Dataset:
     ref = reference_of(sc)
-    tube_bound = sc.wind_bound if sc.tube_bound is None else sc.tube_bound
+    steady = float(np.abs(steady_force_input(sc.wind_mean)).max())
+    tube_bound = sc.wind_bound + steady if sc.tube_bound is None else sc.tube_bound
     outer = make_outer(
         sc.scheme, sc.ratio * INNER_DT, N=sc.N, wind_bound=tube_bound,
         reference_bound=ref.bound() if sc.setup == "tracking" else None,
+        **_offset_free_options(sc, tube_bound),
     )  # fmt: skip
     return simulate(
         outer, ref, duration=sc.duration, ratio=sc.ratio, p0=sc.p0, v0=sc.v0,
         wind=wind_of(sc), attitude=sc.attitude, attrs=_attrs(sc),  # type: ignore[arg-type]
+        wind_force=sc.wind_mean, sensor=sensor_pattern(sc),
     )  # fmt: skip
 
 
@@ -118,17 +165,21 @@ def _run_rotorpy(sc: QuadrotorScenario) -> xr.Dataset:
         from lossympc.sim.rotorpy_plant import simulate_rotorpy
     except ImportError as exc:
         raise LossyMPCError(f"{_ROTORPY_MISSING} ({exc})") from None
-    wind = None
+    wind: Any = None
     if sc.wind_bound > 0:
         wind = GustWindProfile.sample(
-            np.random.default_rng(sc.seed), sc.wind_bound, sc.wind_model, **_dryden_options(sc)
-        )
-    extra: dict[str, Any] = {}
+            np.random.default_rng(sc.seed), sc.wind_bound, sc.wind_model, mean=sc.wind_mean,
+            **_dryden_options(sc),
+        )  # fmt: skip
+    elif np.any(sc.wind_mean != 0):
+        wind = np.array(sc.wind_mean)  # RotorPy's ConstantWind
+    extra: dict[str, Any] = _offset_free_options(sc, None)  # None: the vehicle's default
     if sc.tube_bound is not None:
         extra["wind_bound"] = sc.tube_bound
     return simulate_rotorpy(
         sc.scheme, reference_of(sc), duration=sc.duration, ratio=sc.ratio, p0=sc.p0, v0=sc.v0,
-        vehicle=sc.vehicle or "hummingbird", wind=wind, N=sc.N, attrs=_attrs(sc), **extra,
+        vehicle=sc.vehicle or "hummingbird", wind=wind, N=sc.N, attrs=_attrs(sc),
+        sensor=sensor_pattern(sc), **extra,
     )  # fmt: skip
 
 
@@ -166,6 +217,7 @@ def run_quadrotor_scenario(scenario: QuadrotorScenario) -> tuple[xr.Dataset, dic
         "seed": int(scenario.seed),
         "N": int(scenario.N),
         "duration": float(scenario.duration),
+        "offset_free": bool(scenario.offset_free),
         **summarize(ds),
         "wall_time": float(ds.attrs.get("wall_time", math.nan)),
     }

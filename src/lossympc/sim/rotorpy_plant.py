@@ -100,6 +100,8 @@ from lossympc.models.quadrotor import QuadrotorLimits, QuadrotorParams
 from lossympc.sim.quadrotor import summarize
 
 __all__ = [
+    "DISTURBANCE_FRACTION",
+    "ESTIMATOR_TIME_CONSTANT",
     "DT_INNER",
     "RATIO",
     "VEHICLES",
@@ -121,6 +123,14 @@ VEHICLES: tuple[str, ...] = ("hummingbird", "crazyflie")
 ANGLE_LIMIT = 0.5  # rad, |phi^r|, |theta^r| (module docstring)
 THRUST_MARGIN = 0.8  # fraction of the rotors' thrust headroom given to the outer loop
 TUBE_WIND_BOUND = 0.02  # input-channel disturbance bound of the tube scheme
+#: Default clip of the offset-free disturbance estimate on RotorPy, as a fraction of each input
+#: channel's half-width (0.2 rad of the 0.5 rad angle limit: about 2 m/s^2 of steady
+#: horizontal acceleration; 40 % of the thrust band in the u_T channel).
+DISTURBANCE_FRACTION = 0.4
+#: Default time constant (s) of the offset-free disturbance estimate on RotorPy: 1/(2 rad/s),
+#: below the linear schemes' 3 rad/s loop (LINEAR_BANDWIDTH); measured on rotorpy-hover's gusts
+#: (max error over the last second): 0.061 m at 1.0 s, 0.044 m at 0.5 s, 0.030 m at 0.3 s.
+ESTIMATOR_TIME_CONSTANT = 0.5
 RATIO = 5  # RotorPy steps per outer update: outer period 0.05 s
 LINEAR_BANDWIDTH, LINEAR_DAMPING = 3.0, 0.9  # rad/s, -; LQR poles of the linear schemes
 LYAPUNOV_LAMBDA, LYAPUNOV_REACHING = 2.0, 6.0  # 1/s, rad/s; sliding surface and s decay
@@ -250,11 +260,21 @@ def make_rotorpy_outer(
     """``make_outer(scheme, period, ...)`` with the vehicle's params and limits.
 
     ``ref`` (optional) supplies ``reference_bound`` for the linear schemes' tracking form;
-    weights default to :func:`default_weights`; ``outer_options`` go to
+    weights default to :func:`default_weights`; with ``offset_free=True`` the estimate's clip
+    ``disturbance_bound`` defaults to :data:`DISTURBANCE_FRACTION` of each input half-width
+    and ``estimator_time_constant`` to :data:`ESTIMATOR_TIME_CONSTANT`;
+    ``outer_options`` go to
     :func:`~lossympc.control.quadrotor_outer.make_outer` and override the defaults.
     """
     params, limits = vehicle_models(vehicle, angle_limit=angle_limit, thrust_margin=thrust_margin)
     opts = default_weights(scheme, params)
+    if outer_options.get("offset_free"):
+        if outer_options.get("disturbance_bound") is None:
+            outer_options["disturbance_bound"] = (
+                DISTURBANCE_FRACTION * limits.linear_input_box(params)[1]
+            )
+        if outer_options.get("estimator_time_constant") is None:
+            outer_options["estimator_time_constant"] = ESTIMATOR_TIME_CONSTANT
     if scheme in ("nominal", "tube") and ref is not None and hasattr(ref, "bound"):
         opts["reference_bound"] = ref.bound()
     opts.update(outer_options)
