@@ -77,11 +77,12 @@ class Ch3Config:
     diagnostic_duration: float = 20.0
     overrides: tuple[str, ...] = ()  # extra --set overrides for every run (e.g. control.N=10)
     dpi: int = 90
+    steady_wind_duration: float | None = None  # s; None: no steady-wind section (issue 14)
 
 
-FULL = Ch3Config()
+FULL = Ch3Config(steady_wind_duration=10.0)
 QUICK = Ch3Config(regulation_duration=5.0, tracking_duration=15.0, bisect_tol=0.16,
-                  diagnostic_duration=5.0)  # fmt: skip
+                  diagnostic_duration=5.0, steady_wind_duration=5.0)  # fmt: skip
 
 
 @dataclass
@@ -869,6 +870,13 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL) -> dict[
                  "windows early/late; the diagnostic row is not in the thesis")  # fmt: skip
     report.heading("Claims of section 3.4", 3)
     report.claims(claims)
+    steady: list[dict[str, Any]] = []
+    if cfg.steady_wind_duration:
+        from .steady_wind import run_steady_wind
+
+        t0 = time.perf_counter()
+        steady = run_steady_wind(out, report, plt, cfg.dpi, cfg.steady_wind_duration)
+        timings["steady_wind"] = time.perf_counter() - t0
 
     timings["total"] = time.perf_counter() - t_start
     return {
@@ -879,6 +887,7 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL) -> dict[
         "bisection": bis,
         "gains": gains,
         "claims": [{"claim": c.claim, "verdict": c.verdict, "ours": c.ours} for c in claims],
+        "steady_wind": steady,
         "timings": timings,
     }
 
