@@ -37,15 +37,17 @@ def _last_second(ds: Any) -> tuple[float, float]:
 
 
 def run_steady_wind(
-    out: Path, report: Report, plt: Any, dpi: int, duration: float
-) -> list[dict[str, Any]]:
+    out: Path, report: Report, plt: Any, dpi: int, duration: float,
+    scenarios: tuple[tuple[str, str], ...] = STEADY_WIND_SCENARIOS,
+) -> list[dict[str, Any]]:  # fmt: skip
     """Fly each scenario of :data:`STEADY_WIND_SCENARIOS` for ``duration`` s with and without
     offset-free action, write ``figures/steady_wind.png`` under ``out`` and add the section to
-    ``report``.  Returns one row per flight (scenario, offset_free, mean/max error over the
+    ``report`` (``scenarios``: (name, label) pairs, default all).  Returns one
+    row per flight (scenario, offset_free, mean/max error over the
     last second in m, infeasible share, final ``d_hat``)."""
     rows: list[dict[str, Any]] = []
     flights = []
-    for name, label in STEADY_WIND_SCENARIOS:
+    for name, label in scenarios:
         if name.startswith("rotorpy") and importlib.util.find_spec("rotorpy") is None:
             rows.append({"scenario": name, "offset-free": "-", "status": "RotorPy not installed"})
             continue
@@ -62,7 +64,7 @@ def run_steady_wind(
                 "status": "ok" if math.isnan(summary["diverged_time"]) else "diverged",
             })  # fmt: skip
             flights.append((name, label, on, ds))
-    names = [n for n, _ in STEADY_WIND_SCENARIOS if any(f[0] == n for f in flights)]
+    names = [n for n, _ in scenarios if any(f[0] == n for f in flights)]
     if names:
         fig, axes = plt.subplots(2, len(names), figsize=(6 * len(names), 6), squeeze=False)
         for j, name in enumerate(names):
