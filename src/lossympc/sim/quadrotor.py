@@ -26,8 +26,10 @@ Results: an :class:`xarray.Dataset` with dims ``k`` (inner step) and ``axis`` (`
 for angles roll, pitch, yaw are the rotations about ``x, y, z``): ``t``, ``p``, ``v``,
 ``euler``, ``euler_ref``, ``omega``, ``thrust``, ``torque``, ``p_ref``, ``v_ref``,
 ``feasible`` and ``solve_time`` (of the last outer solve), ``stability`` (Lyapunov MPC's
-(3.34e) value at the last outer solve, NaN otherwise) and ``outer_update`` (True where the
-outer loop ran).  A run stops early, and the remaining steps are NaN, if the state leaves
+(3.34e) value at the last outer solve, NaN otherwise), ``outer_update`` (True where the
+outer loop ran), ``received`` (the S-C packet of the current outer period arrived; all True
+without ``sensor``) and ``d_hat`` (the offset-free disturbance estimate, NaN without it).
+A run stops early, and the remaining steps are NaN, if the state leaves
 ``|p| <= 1e3``, becomes non-finite or, in ``"smc"`` mode with exact kinematics, reaches
 ``|theta| = pi/2`` (the Euler-angle singularity of (3.6)); its
 ``attrs["diverged_time"]`` is then the time, else NaN.

@@ -75,8 +75,9 @@ is reproducible only under ``np.random.seed``.
 Results: the Dataset of :func:`lossympc.sim.quadrotor.simulate` (``t``, ``p``, ``v``,
 ``euler``, ``euler_ref``, ``omega``, ``thrust`` (commanded by the outer loop), ``torque`` (the
 body moment RotorPy's attitude controller commands, after rotor-speed clipping), ``p_ref``,
-``v_ref``, ``feasible``, ``solve_time``, ``stability``, ``outer_update``) plus
-``rotor_speeds`` (k, rotor) and ``wind`` (k, axis); :func:`lossympc.sim.quadrotor.summarize`
+``v_ref``, ``feasible``, ``solve_time``, ``stability``, ``outer_update``, ``received``,
+``d_hat``) plus ``rotor_speeds`` (k, rotor) and ``wind`` (k, axis);
+:func:`lossympc.sim.quadrotor.summarize`
 applies unchanged (re-exported here as :func:`summarize`).  A run stops early (remaining steps
 NaN, ``attrs["diverged_time"]`` set) if the state becomes non-finite, ``|p| > 1e3 m``,
 ``|v| > 100 m/s`` or ``|omega| > 100 rad/s`` (RotorPy's own fly-away limits).
