@@ -65,7 +65,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from lossympc.control.design import design_nominal, design_tube, tighten
+from lossympc.control.design import DesignError, design_nominal, design_tube, tighten
 from lossympc.control.linear_mpc import LinearMPC
 from lossympc.control.lyapunov_mpc import LyapunovMPC, Method
 from lossympc.estimation.disturbance import (
@@ -302,7 +302,16 @@ class LinearOuter(OuterController):
                                     self.sensor_max_loss)  # fmt: skip
             else:
                 W = Zonotope(np.zeros(6), B * float(wind_bound))  # W = B [-w, w]^3
-            d = design_tube(A, B, W, X, U, Q, R, N)
+            try:
+                d = design_tube(A, B, W, X, U, Q, R, N)
+            except DesignError as exc:
+                if not self.offset_free:
+                    raise
+                raise DesignError(
+                    f"{exc} [offset-free tube: W covers |d - dhat| <= wind_bound + "
+                    f"disturbance_bound over {self.sensor_max_loss + 1} step(s); lower "
+                    "tube_bound / disturbance_bound or the sensor channel's longest loss T]"
+                ) from None
             self.mpc = LinearMPC(
                 A, B, Q, R, d.P, N, d.X_bar, d.U_bar, d.X_f,
                 initial="tube", S=d.sets["Z"].set, solver=solver,
