@@ -33,8 +33,8 @@ def last_second_error(ds):
     return float(np.linalg.norm(ds["p"].values[sel], axis=1).mean())
 
 
-def within_limits(ds):
-    lim, par = QuadrotorLimits(), QuadrotorParams()
+def within_limits(ds, lim=None):
+    lim, par = lim or QuadrotorLimits(), QuadrotorParams()
     eul = ds["euler_ref"].values
     T = ds["thrust"].values
     lo, hi = lim.thrust_box(par)
@@ -80,12 +80,15 @@ def test_offset_free_tube_with_bounded_sc_dropouts_keeps_its_guarantee(seed):
     assert np.all(np.abs(steady_force_input(force)) + gust.envelope()[2] <= w + 1e-12)
     sensor = Bounded(2, 3).sample(400, np.random.default_rng(seed))
     assert (~sensor).mean() > 0.25
+    # attitude limit 0.4 rad: the first moves use up to 0.35 rad of it (an active tightening)
+    lim = QuadrotorLimits(angle_ref=(0.4, 0.4, 2.0))
     outer = make_outer("tube", 0.02, wind_bound=w, offset_free=True, disturbance_bound=w,
-                       sensor_max_loss=3)  # fmt: skip
-    ds = simulate(outer, HoverReference(), duration=8.0, p0=(0.5, 0.3, 0.0),
+                       sensor_max_loss=3, limits=lim)  # fmt: skip
+    ds = simulate(outer, HoverReference(), duration=8.0, p0=(0.12, 0.08, 0.0),
                   attitude="perfect", wind=gust, wind_force=force, sensor=sensor)  # fmt: skip
     upd = ds["outer_update"].values
-    assert ds["feasible"].values[upd].all() and within_limits(ds)
+    assert ds["feasible"].values[upd].all() and within_limits(ds, lim)
+    assert np.abs(ds["euler_ref"].values[:, :2]).max() > 0.3
     assert last_second_error(ds) <= 0.05
     # converged: the estimate's last-second mean is the steady part within the gust bound
     t = ds["t"].values

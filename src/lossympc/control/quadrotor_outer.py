@@ -362,7 +362,9 @@ class LinearOuter(OuterController):
                 u = self.K @ e
             u = np.clip(u, *self.U_box)
         if self.estimator is not None:
-            u = np.clip(u + u_s, *self.U_box)
+            u = u + u_s  # inside U when feasible (v in U (-) box, |u_s| <= box)
+            if fallback:
+                u = np.clip(u, *self.U_box)
             self._z = self.estimator.predict(z, u)
         T, q = linear_input_to_plant(u, self.psi_ref, self.params)
         info = {
