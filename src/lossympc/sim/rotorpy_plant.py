@@ -64,8 +64,9 @@ m/s, world frame) or any RotorPy wind profile (an object with ``update(t, positi
 e.g. ``SinusoidWind``; ``DrydenGust`` where RotorPy's optional ``torch`` is installed); the
 wind at ``t_k`` and ``p_k`` is held over step ``k``.  It acts through RotorPy's aerodynamic
 model (parasitic and rotor drag, induced inflow, translational lift), so it only has an effect
-with ``aero=True`` (the default).  None of the outer schemes has integral action: a constant
-wind leaves a steady offset (about 0.1 m at 2 m/s on the Hummingbird).
+with ``aero=True`` (the default).  Without ``offset_free=True`` (an outer-loop option, see
+:mod:`lossympc.control.quadrotor_outer`) none of the outer schemes has integral action and a
+constant wind leaves a steady offset.
 
 Determinism.  With the built-in vehicles (``motor_noise_std = 0``) a run is deterministic.
 RotorPy draws motor noise from NumPy's global generator, so a custom vehicle with motor noise
@@ -74,8 +75,9 @@ is reproducible only under ``np.random.seed``.
 Results: the Dataset of :func:`lossympc.sim.quadrotor.simulate` (``t``, ``p``, ``v``,
 ``euler``, ``euler_ref``, ``omega``, ``thrust`` (commanded by the outer loop), ``torque`` (the
 body moment RotorPy's attitude controller commands, after rotor-speed clipping), ``p_ref``,
-``v_ref``, ``feasible``, ``solve_time``, ``stability``, ``outer_update``) plus
-``rotor_speeds`` (k, rotor) and ``wind`` (k, axis); :func:`lossympc.sim.quadrotor.summarize`
+``v_ref``, ``feasible``, ``solve_time``, ``stability``, ``outer_update``, ``received``,
+``d_hat``) plus ``rotor_speeds`` (k, rotor) and ``wind`` (k, axis);
+:func:`lossympc.sim.quadrotor.summarize`
 applies unchanged (re-exported here as :func:`summarize`).  A run stops early (remaining steps
 NaN, ``attrs["diverged_time"]`` set) if the state becomes non-finite, ``|p| > 1e3 m``,
 ``|v| > 100 m/s`` or ``|omega| > 100 rad/s`` (RotorPy's own fly-away limits).
@@ -99,6 +101,8 @@ from lossympc.models.quadrotor import QuadrotorLimits, QuadrotorParams
 from lossympc.sim.quadrotor import summarize
 
 __all__ = [
+    "DISTURBANCE_FRACTION",
+    "ESTIMATOR_TIME_CONSTANT",
     "DT_INNER",
     "RATIO",
     "VEHICLES",
@@ -120,6 +124,14 @@ VEHICLES: tuple[str, ...] = ("hummingbird", "crazyflie")
 ANGLE_LIMIT = 0.5  # rad, |phi^r|, |theta^r| (module docstring)
 THRUST_MARGIN = 0.8  # fraction of the rotors' thrust headroom given to the outer loop
 TUBE_WIND_BOUND = 0.02  # input-channel disturbance bound of the tube scheme
+#: Default clip of the offset-free disturbance estimate on RotorPy, as a fraction of each input
+#: channel's half-width (0.2 rad of the 0.5 rad angle limit: about 2 m/s^2 of steady
+#: horizontal acceleration; 40 % of the thrust band in the u_T channel).
+DISTURBANCE_FRACTION = 0.4
+#: Default time constant (s) of the offset-free disturbance estimate on RotorPy: 1/(2 rad/s),
+#: below the linear schemes' 3 rad/s loop (LINEAR_BANDWIDTH); measured on rotorpy-hover's gusts
+#: (max error over the last second): 0.061 m at 1.0 s, 0.044 m at 0.5 s, 0.030 m at 0.3 s.
+ESTIMATOR_TIME_CONSTANT = 0.5
 RATIO = 5  # RotorPy steps per outer update: outer period 0.05 s
 LINEAR_BANDWIDTH, LINEAR_DAMPING = 3.0, 0.9  # rad/s, -; LQR poles of the linear schemes
 LYAPUNOV_LAMBDA, LYAPUNOV_REACHING = 2.0, 6.0  # 1/s, rad/s; sliding surface and s decay
@@ -249,11 +261,21 @@ def make_rotorpy_outer(
     """``make_outer(scheme, period, ...)`` with the vehicle's params and limits.
 
     ``ref`` (optional) supplies ``reference_bound`` for the linear schemes' tracking form;
-    weights default to :func:`default_weights`; ``outer_options`` go to
+    weights default to :func:`default_weights`; with ``offset_free=True`` the estimate's clip
+    ``disturbance_bound`` defaults to :data:`DISTURBANCE_FRACTION` of each input half-width
+    and ``estimator_time_constant`` to :data:`ESTIMATOR_TIME_CONSTANT`;
+    ``outer_options`` go to
     :func:`~lossympc.control.quadrotor_outer.make_outer` and override the defaults.
     """
     params, limits = vehicle_models(vehicle, angle_limit=angle_limit, thrust_margin=thrust_margin)
     opts = default_weights(scheme, params)
+    if outer_options.get("offset_free"):
+        if outer_options.get("disturbance_bound") is None:
+            outer_options["disturbance_bound"] = (
+                DISTURBANCE_FRACTION * limits.linear_input_box(params)[1]
+            )
+        if outer_options.get("estimator_time_constant") is None:
+            outer_options["estimator_time_constant"] = ESTIMATOR_TIME_CONSTANT
     if scheme in ("nominal", "tube") and ref is not None and hasattr(ref, "bound"):
         opts["reference_bound"] = ref.bound()
     opts.update(outer_options)
@@ -360,6 +382,7 @@ def simulate_rotorpy(
     thrust_margin: float = THRUST_MARGIN,
     wind_bound: float = TUBE_WIND_BOUND,
     attrs: dict[str, Any] | None = None,
+    sensor: np.ndarray | None = None,
     **outer_options: Any,
 ) -> xr.Dataset:
     """Fly ``scheme`` on RotorPy's ``vehicle`` along ``ref`` for ``duration`` seconds.
@@ -370,7 +393,9 @@ def simulate_rotorpy(
     :class:`~lossympc.control.quadrotor_outer.OuterController` of that period.  ``p0``,
     ``v0``: initial position and velocity (level, zero rates, rotors at hover speed).
     ``wind``: see the module docstring.  ``aero``, ``integrator_kwargs``: RotorPy
-    ``Multirotor`` options.  Returns the Dataset of the module docstring.
+    ``Multirotor`` options.  ``sensor``: S-C reception pattern, one bool per outer update (a
+    lost packet makes the offset-free outer loop predict; see
+    :func:`lossympc.sim.quadrotor.simulate`).  Returns the Dataset of the module docstring.
     """
     if isinstance(ratio, bool) or int(ratio) != ratio or ratio < 1:
         raise ValueError(f"ratio = {ratio!r} must be a positive integer (outer/RotorPy steps)")
@@ -410,6 +435,15 @@ def simulate_rotorpy(
     w_lo, w_hi = vehicle_obj.rotor_speed_min, vehicle_obj.rotor_speed_max
 
     K = int(round(duration / dt_inner))
+    if sensor is not None:
+        sensor = np.asarray(sensor, dtype=bool).reshape(-1)
+        if sensor.size < -(-K // ratio):
+            raise ValueError(
+                f"sensor has {sensor.size} entries but the run has {-(-K // ratio)} outer "
+                "updates; pass one reception flag per outer update"
+            )
+    received = np.ones(K, dtype=bool)
+    d_hat = np.full((K, 3), np.nan)
     rec = {name: np.full((K, 3), np.nan) for name in _RECORDED}
     rotor = np.full((K, n_rot), np.nan)
     thrust = np.full(K, np.nan)
@@ -430,9 +464,16 @@ def simulate_rotorpy(
         t = k * dt_inner
         x12 = state12_from_rotorpy(state)
         if k % ratio == 0:
-            T, q_ref, info = outer.step(t, x12, ref)
+            if sensor is None:
+                T, q_ref, info = outer.step(t, x12, ref)
+            else:
+                T, q_ref, info = outer.step(t, x12, ref, received=bool(sensor[k // ratio]))
             control = {"cmd_thrust": float(T), "cmd_q": quat_from_euler(q_ref)}
             updated[k] = True
+        if sensor is not None:
+            received[k] = bool(sensor[k // ratio])
+        if "d_hat" in info:
+            d_hat[k] = info["d_hat"]
         state["wind"] = np.asarray(profile.update(t, state["x"]), dtype=float).reshape(3)
         cmd = np.clip(vehicle_obj.get_cmd_motor_speeds(state, control), w_lo, w_hi)
         rec["p"][k], rec["v"][k] = x12[:3], x12[3:6]
@@ -467,9 +508,12 @@ def simulate_rotorpy(
             "solve_time": ("k", solve_time),
             "stability": ("k", stability),
             "outer_update": ("k", updated),
+            "received": ("k", received),
+            "d_hat": (vec, d_hat),
         },
         coords={"k": np.arange(K), "axis": _AXES, "rotor": np.arange(n_rot)},
     )
+    ds["d_hat"].attrs["description"] = "offset-free disturbance estimate (input channels)"
     ds["p"].attrs["units"] = "m"
     ds["v"].attrs["units"] = "m/s"
     ds["euler"].attrs.update(units="rad", description="(roll, pitch, yaw) about x, y, z")
