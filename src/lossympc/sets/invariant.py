@@ -18,7 +18,10 @@ from typing import Any
 import numpy as np
 from scipy.spatial import HalfspaceIntersection, QhullError
 
+from .adaptive import adaptive_fixed_point, default_cap
+from .directions import unit_rows
 from .lp import support_lp
+from .policy import proven_bounds
 from .polytope import Polytope
 from .support import LinearSum, support
 from .template import (
@@ -103,14 +106,29 @@ def _run(
     F: np.ndarray,
     O0: Any | None,
     info: dict,
+    labels: list[str] | None = None,
     **kw: Any,
 ) -> InvariantSet:
+    """Up to three states: value iteration on the given template (exact vertices). Above:
+    the given directions plus directions adapted to the maps, policy iteration on LP
+    multipliers, multiplier certificate (:mod:`.adaptive`)."""
     maps = [M for M, _ in branches]
-    offs = _offsets(F, branches)
-    c0 = _start(F, branches, O0)
-    res = template_fixed_point(F, maps, offs, c0, name=name, **kw)
+    if F.shape[1] <= 3:
+        offs = _offsets(F, branches)
+        c0 = _start(F, branches, O0)
+        res = template_fixed_point(F, maps, offs, c0, name=name, labels=labels, **kw)
+        method = "template value iteration"
+    else:
+        res = adaptive_fixed_point(
+            name, branches, F, O0=O0, rtol=kw.get("rtol", 1e-9),
+            certify=kw.get("certify", True),
+            hint="add template directions (directions=...), change the gains or the dropout"
+                 " bounds",
+        )
+        method = "adapted template, policy iteration on LP multipliers"
     P = _with_vertices(Polytope(res.F, res.c))
-    return InvariantSet(P, res.certificate, {**info, "template_directions": len(F)})
+    return InvariantSet(P, res.certificate, {**info, "template_directions": len(res.F),
+                                             "method": method})
 
 
 # --------------------------------------------------------------------- GRPI
@@ -140,13 +158,15 @@ def grpi(
     A1, A2 = np.atleast_2d(A1), np.atleast_2d(A2)
     n = A1.shape[0]
     F = _template(n, directions, extra_directions)
+    labels = [f"A^{b} (A+LC)^{a} (α={a} receptions, β={b} dropouts)"
+              for a in range(tau, 2 * tau) for b in range(T + 1)]
     precheck_maps([_mpow(A2, b) @ _mpow(A1, a) for a in range(tau, 2 * tau) for b in range(T + 1)],
-              "GRPI O")  # decide non-existence before any set work
+                  "GRPI O", labels)  # decide non-existence before any set work
     branches = _phase_maps(A1, A2, W1, W2, range(tau, 2 * tau), range(0, T + 1))
     if O0 is None:
         O0 = _lambda_set(A2, W2, T, n, F)
-    return _run("GRPI O", branches, F, O0, {"tau": tau, "T": T}, rtol=rtol, max_iter=max_iter,
-                certify=certify)
+    return _run("GRPI O", branches, F, O0, {"tau": tau, "T": T}, labels, rtol=rtol,
+                max_iter=max_iter, certify=certify)
 
 
 def _lambda_set(A2: np.ndarray, W2: Any, T: int, n: int, F: np.ndarray) -> Polytope:
@@ -191,16 +211,23 @@ def error_bound(
     A1, A2 = np.atleast_2d(A1), np.atleast_2d(A2)
     F = O.A if directions is None else np.asarray(directions, dtype=float)
     branches = _intra_phase_maps(A1, A2, W1, W2, tau, T)
-    hO = support(O, F)
+    same = F.shape == O.A.shape and np.allclose(F, O.A)
+    high = O.dim > 3 and same
+    hO = O.b.copy() if high else support(O, F)  # O.b >= h_O(rows of O.A)
     c = hO.copy()
     for M, R in branches:
-        c = np.maximum(c, support(O, F @ M) + support(R, F))
+        # above three states: duality-proven bounds (chain multipliers, local LPs), sound
+        hM = proven_bounds(O.A, O.b, F @ M) if high else support(O, F @ M)
+        c = np.maximum(c, hM + support(R, F))
     c = c * (1 + 1e-9) + 1e-12 * float(np.max(np.abs(c)))  # strict, for the LP check
     E = _with_vertices(Polytope(F, c))
     m, method = float("nan"), "none"
     if certify:
         G = np.vstack([E.A] + [E.A @ M for M, _ in branches])
-        h, method = proven_support(O.A, O.b, G)
+        if O.dim > 3:
+            h, method = proven_bounds(O.A, O.b, G), "lp-dual (multipliers)"
+        else:
+            h, method = proven_support(O.A, O.b, G)
         offs = np.concatenate([np.zeros(len(F))] + [support(R, E.A) for _, R in branches])
         m = float(np.min(np.tile(E.b, len(branches) + 1) - h - offs))
     cert = Certificate(
@@ -253,16 +280,19 @@ def erpi(
     Phi, A = np.atleast_2d(Phi), np.atleast_2d(A)
     n = Phi.shape[0]
     F = _template(n, directions, extra_directions)
+    labels = [f"(A+BK)^{g} (within a dwell)" for g in range(1, tau)]
+    labels += [f"A^{b} (A+BK)^{a} (α={a} receptions, β={b} dropouts)"
+               for a in range(tau, 2 * tau) for b in range(T + 1)]
     precheck_maps([_mpow(Phi, g) for g in range(1, tau)]
-              + [_mpow(A, b) @ _mpow(Phi, a) for a in range(tau, 2 * tau) for b in range(T + 1)],
-              "ERPI S")
+                  + [_mpow(A, b) @ _mpow(Phi, a) for a in range(tau, 2 * tau)
+                     for b in range(T + 1)], "ERPI S", labels)
     branches = [
         (_mpow(Phi, g), LinearSum([(_mpow(Phi, i), D) for i in range(g)], n))
         for g in range(1, tau)
     ]
     branches += _phase_maps(Phi, A, D, D, range(tau, 2 * tau), range(0, T + 1))
-    return _run("ERPI S", branches, F, None, {"tau": tau, "T": T}, rtol=rtol, max_iter=max_iter,
-                certify=certify)
+    return _run("ERPI S", branches, F, None, {"tau": tau, "T": T}, labels, rtol=rtol,
+                max_iter=max_iter, certify=certify)
 
 
 # --------------------------------------------------------------------- mRPI
@@ -288,9 +318,19 @@ def mrpi(
       applied to the k-step system ``(Φ^k, F_k)`` with ``F_k = ⊕_{i<k} Φ^i W``
       full-dimensional; from its RPI set Z̃, ``Z = co ∪_{j<k} (Φ^j Z̃ ⊕ F_j)`` is
       RPI for the one-step system and within ``ε max_j ||Φ^j||_∞`` of F_∞.
-    * Otherwise a certified template fixed point started from ``F_s``.
+    * Four states and more (any coupling, any W, flat or not): the template fixed point
+      with directions adapted to Φ (``±e_i``, ``directions``/``extra_directions`` — "at
+      least these" — and a Lyapunov basis, closed under ``f -> Φ'f``), solved by policy
+      iteration on LP multipliers from the support of ``F_s`` and certified by LP duality
+      (:mod:`.adaptive`). ``info["eps_achieved"]`` is then measured, not assumed:
+      ``max_d h_Z(d) - h_{F_s}(d)`` over the base directions ``d`` (``±e_i`` and the given
+      ones), with ``F_s ⊆ F_∞`` the truncated sum (tail below ``eps``); it can exceed ``eps``
+      (one refinement with a larger template is tried first), and other directions are
+      looser (``info["eps_note"]``).
+    * Otherwise (three states, flat W) a certified template fixed point from ``F_s``.
 
     Exact polytopes for (blocks of) dimension <= 2, template outer bounds above.
+    A box W given as a :class:`Polytope` keeps its H-form for the Raković condition.
     """
     t0 = time.perf_counter()
     Phi = np.atleast_2d(np.asarray(Phi, dtype=float))
@@ -302,12 +342,15 @@ def mrpi(
             " exists; use a stabilizing gain"
         )
     Wz = as_zonotope(W)
+    Wh = W if isinstance(W, Polytope) else None  # keep a polytope's (e.g. a box's) H-form
     if Wz is not None:
         W = Wz
         blocks = _decoupled_blocks(Phi, Wz)
         if len(blocks) > 1:
             return _mrpi_product(Phi, Wz, blocks, eps, t0)
-    Wp = _as_polytope(W)
+    if n >= 4:
+        return _mrpi_template(Phi, W, eps, directions, extra_directions, s_max, t0)
+    Wp = Wh if Wh is not None else _as_polytope(W)
     if Wp is not None and _interior_origin(Wp):
         Z, s, alpha, achieved = _rakovic(Phi, W, Wp, eps, s_max, directions, extra_directions)
         cert = _rpi_certificate(Z, Phi, W, "mRPI", s, time.perf_counter() - t0)
@@ -336,6 +379,60 @@ def mrpi(
     info = {"s": s, "eps_requested": eps, "eps_achieved": gap, "method": "template",
             "note": "W is not full-dimensional; eps is the support gap to F_s in the template"}
     return InvariantSet(_with_vertices(Polytope(F, res.c)), res.certificate, info)
+
+
+def _truncated_sum(Phi: np.ndarray, W: Any, eps: float, s_max: int) -> tuple[LinearSum, int]:
+    """``F_s = ⊕_{i<s} Φ^i W`` with ``s`` the first whose tail bound is below ``eps``."""
+    n = Phi.shape[0]
+    E = np.vstack([np.eye(n), -np.eye(n)])
+    Pk, mats = np.eye(n), []
+    s = 0
+    for s in range(1, s_max + 1):
+        mats.append(Pk)
+        Pk = Phi @ Pk
+        if s % 8 == 0 and _tail_bound(Phi, Pk, W, E) <= eps:
+            break
+    return LinearSum([(M, W) for M in mats], n), s
+
+
+def _mrpi_template(Phi, W, eps, directions, extra, s_max, t0) -> InvariantSet:
+    """mRPI above three states: adapted template, policy iteration, duality certificate."""
+    n = Phi.shape[0]
+    Fs, s = _truncated_sum(Phi, W, eps, s_max)
+    parts = [np.asarray(d, dtype=float) for d in (directions, extra) if d is not None and len(d)]
+    base = np.vstack(parts) if parts else None
+    Bd = np.vstack([np.eye(n), -np.eye(n)] + ([unit_rows(base)] if base is not None else []))
+    hFs = support(Fs, Bd)
+    hint = ("add template directions (extra_directions=...), ask for a larger eps, or use a"
+            " gain with a faster closed loop")
+    best = None
+    for weight_tol, cap_mult in ((1e-4, 1), (1e-5, 2)):
+        res = adaptive_fixed_point(
+            "mRPI", [(Phi, W)], base, c0=lambda F: support(Fs, F), weight_tol=weight_tol,
+            cap=cap_mult * default_cap(n, 1), rtol=1e-10, hint=hint,
+        )
+        Z = Polytope(res.F, res.c)
+        gap = float(np.max(support_lp(Z.A, Z.b, Bd) - hFs))
+        if best is None or gap < best[1]:
+            best = (res, gap, Z)
+        if gap <= eps or time.perf_counter() - t0 > 2.0:
+            break
+    res, gap, Z = best
+    rel = gap / max(float(np.max(hFs)), 1e-300)
+    info = {
+        "s": s, "eps_requested": eps, "eps_achieved": gap, "eps_relative": rel,
+        "eps_template": float(np.max(res.c - support(Fs, res.F))),
+        "eps_note": "eps_achieved = max (h_Z(d) - h_{F_s}(d)) over the base directions d"
+                    " (±e_i and the given directions); other directions of the template are"
+                    " looser (eps_template)",
+        "method": "adapted template, policy iteration on LP multipliers",
+        "template_directions": len(res.F), "lp_rounds": res.iterations,
+    }
+    cert = res.certificate
+    cert = Certificate(cert.name, cert.margin, cert.relative_margin, cert.iterations,
+                       time.perf_counter() - t0, cert.n_maps, cert.n_facets, cert.method,
+                       cert.note)
+    return InvariantSet(Z, cert, info)
 
 
 def _rakovic(Phi, W, Wp, eps, s_max, directions=None, extra=None):
@@ -430,6 +527,16 @@ def _mrpi_product(Phi, Wz: Zonotope, blocks, eps, t0) -> InvariantSet:
     for blk in blocks:
         gsel = np.flatnonzero(np.any(np.abs(Wz.G[blk]) > gtol, axis=0))
         Pb = Phi[np.ix_(blk, blk)]
+        if len(gsel) == 0 and np.allclose(Wz.c[blk], 0.0):
+            # no disturbance reaches this block: its minimal RPI set is the origin
+            m = len(blk)
+            Ablk = np.zeros((2 * m, n))
+            Ablk[:, blk] = np.vstack([np.eye(m), -np.eye(m)])
+            rows_A.append(Ablk)
+            rows_b.append(np.zeros(2 * m))
+            parts.append({"states": blk.tolist(), "method": "no disturbance: {0}", "s": 0,
+                          "eps_achieved": 0.0})
+            continue
         sub = mrpi(Pb, Zonotope(Wz.c[blk], Wz.G[np.ix_(blk, gsel)]), eps)
         Ablk = np.zeros((sub.set.n_constraints, n))
         Ablk[:, blk] = sub.set.A

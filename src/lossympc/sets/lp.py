@@ -13,10 +13,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+from ..errors import LossyMPCError
+
 _OPTIONS = {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9}
 
 
-class LPError(RuntimeError):
+class LPError(LossyMPCError, RuntimeError):
     """An LP failed for a numerical reason (not infeasibility or unboundedness)."""
 
 
@@ -86,6 +88,65 @@ def support_points(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> tuple[np.ndar
                 raise LPError(f"support LP failed: {r.message}")
         return out, X
     raise LPError(f"support LP failed: {res.message}")
+
+
+def support_duals(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Support values of ``P = {x : A x <= b}`` in the rows of ``D`` and LP dual multipliers.
+
+    Returns ``(h, Lam)`` with ``h`` of shape ``(k,)`` and ``Lam`` of shape ``(k, m)``
+    (``m = len(b)``): ``Lam[q] >= 0`` with ``A' Lam[q] ≈ D[q]`` and ``Lam[q] @ b ≈ h[q]``
+    (HiGHS' marginals of the one block LP). By weak duality ``h_{P(c)}(D[q]) <= Lam[q] @ c``
+    for every ``c`` whenever ``A' Lam[q] = D[q]`` exactly, which is what makes the multipliers
+    a reusable, certifiable bound (the policy iteration of ``policy.py``). Raises
+    :class:`LPError` when some direction is unbounded or ``P`` is empty.
+    """
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    D = np.atleast_2d(np.asarray(D, dtype=float))
+    k, n = D.shape
+    m = len(b)
+    if k == 0:
+        return np.zeros(0), np.zeros((0, m))
+    Ablk = sp.kron(sp.identity(k, format="csr"), sp.csr_matrix(A), format="csr")
+    res = _linprog(-D.ravel(), Ablk, np.tile(b, k))
+    if res.status != 0:
+        raise LPError(f"support LP with multipliers failed: {res.message}")
+    X = res.x.reshape(k, n)
+    lam = np.maximum(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0).reshape(k, m)
+    return np.einsum("ij,ij->i", D, X), lam
+
+
+def local_support_duals(
+    A: np.ndarray, b: np.ndarray, D: np.ndarray, rows: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Like :func:`support_duals`, but query ``q`` sees only the constraints ``rows[q]``
+    (an index array per query, e.g. the facets nearest to ``D[q]`` and the ``±e_i``).
+
+    Dropping constraints enlarges the polytope, so each value is an upper bound on the true
+    support and each multiplier (zero on the dropped rows) is dual feasible for the full
+    system: the bounds stay sound, at a fraction of the LP size.
+    """
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    D = np.atleast_2d(np.asarray(D, dtype=float))
+    k, n = D.shape
+    m = len(b)
+    if k == 0:
+        return np.zeros(0), np.zeros((0, m))
+    rows = np.asarray(rows)
+    r = rows.shape[1]
+    data = A[rows].reshape(k * r, n)
+    ri = np.repeat(np.arange(k * r), n)
+    ci = (np.arange(k)[:, None, None] * n + np.arange(n)[None, None, :]).repeat(r, axis=1)
+    Ablk = sp.csr_matrix((data.ravel(), (ri, ci.ravel())), shape=(k * r, k * n))
+    res = _linprog(-D.ravel(), Ablk, b[rows].ravel())
+    if res.status != 0:
+        raise LPError(f"support LP with multipliers failed: {res.message}")
+    X = res.x.reshape(k, n)
+    mu = np.maximum(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0).reshape(k, r)
+    lam = np.zeros((k, m))
+    np.add.at(lam, (np.repeat(np.arange(k), r), rows.ravel()), mu.ravel())
+    return np.einsum("ij,ij->i", D, X), lam
 
 
 def chebyshev_ball(A: np.ndarray, b: np.ndarray, r_max: float = 1.0) -> tuple[np.ndarray, float]:

@@ -14,6 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
+from ..errors import LossyMPCError
 from .lp import chebyshev_ball, support_lp, support_points
 
 #: relative tolerance used for geometric decisions (rank, redundancy, containment)
@@ -29,11 +30,11 @@ class SupportSet(Protocol):
     def support(self, D: np.ndarray) -> np.ndarray | float: ...
 
 
-class EmptySetError(ValueError):
+class EmptySetError(LossyMPCError, ValueError):
     """An operation needs a non-empty set."""
 
 
-class UnboundedSetError(ValueError):
+class UnboundedSetError(LossyMPCError, ValueError):
     """An operation needs a bounded set."""
 
 

@@ -24,10 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import HalfspaceIntersection, QhullError
 
+from ..errors import LossyMPCError
 from .lp import support_lp
 
 
-class NoInvariantSetError(ValueError):
+class NoInvariantSetError(LossyMPCError, ValueError):
     """The recursion has no bounded fixed point (or did not reach one within its budget)."""
 
 
@@ -129,16 +130,32 @@ def template_support(F: np.ndarray, c: np.ndarray, G: np.ndarray) -> np.ndarray:
     return support_lp(F, c, G)
 
 
-def precheck_maps(maps: list[np.ndarray], name: str) -> None:
-    """Reject recursions whose maps (or pairwise products) are not contractive."""
+def precheck_maps(maps: list[np.ndarray], name: str, labels: list[str] | None = None) -> None:
+    """Reject recursions that provably have no bounded invariant set.
+
+    A map, or a product of two maps, with spectral radius ``>= 1`` is a lower bound ``>= 1``
+    on the joint spectral radius of the admissible products, so the recursion grows without
+    bound (for a disturbance with a component along the growing mode) and no bounded invariant
+    set exists. ``labels[i]`` names map ``i`` in the message (e.g. ``"A^1 A1^1 (α=1, β=1)"``);
+    a recursion with a single map is described as a closed loop, never as switching.
+    """
+    labels = labels or [f"map {i}" for i in range(len(maps))]
+    if len(maps) == 1:
+        rho = float(np.max(np.abs(np.linalg.eigvals(maps[0]))))
+        if rho >= 1.0 - 1e-12:
+            raise NoInvariantSetError(
+                f"{name}: the closed loop {labels[0]} has spectral radius {rho:.4f} >= 1, so no"
+                " bounded invariant set exists; use a stabilizing gain"
+            )
+        return
     for i, M in enumerate(maps):
         rho = float(np.max(np.abs(np.linalg.eigvals(M))))
         if rho >= 1.0 - 1e-12:
             raise NoInvariantSetError(
-                f"{name}: map {i} of the recursion has spectral radius {rho:.4f} >= 1, so the"
-                " switched system is not stable under admissible switching and no bounded"
-                " invariant set exists; choose gains that make every phase map contractive"
-                " (e.g. a faster observer/controller) or shorter dropout bounds"
+                f"{name}: the phase map {labels[i]} has spectral radius {rho:.4f} >= 1 (a lower"
+                " bound on the joint spectral radius of the admissible phase products), so no"
+                " bounded invariant set exists; choose gains that make every phase map"
+                " contractive (e.g. a faster observer/controller) or shorter dropout bounds"
             )
     if len(maps) <= 16:
         for i, M in enumerate(maps):
@@ -146,9 +163,11 @@ def precheck_maps(maps: list[np.ndarray], name: str) -> None:
                 rho = float(np.max(np.abs(np.linalg.eigvals(M @ Nm))))
                 if rho >= 1.0 - 1e-12:
                     raise NoInvariantSetError(
-                        f"{name}: the product of phase maps {i} and {j} has spectral radius"
-                        f" {rho:.4f} >= 1: alternating those phases makes the error grow, so no"
-                        " bounded invariant set exists; change the gains or the dropout bounds"
+                        f"{name}: the product of the phase maps {labels[i]} and {labels[j]}"
+                        f" has spectral radius {rho:.4f} >= 1 (so the joint spectral radius is"
+                        f" at least {rho ** 0.5:.4f} >= 1): alternating those phases makes the"
+                        " error grow, so no bounded invariant set exists; change the gains or"
+                        " the dropout bounds"
                     )
 
 
@@ -227,6 +246,7 @@ def template_fixed_point(
     c0: np.ndarray,
     *,
     name: str,
+    labels: list[str] | None = None,
     rtol: float = 1e-9,
     max_iter: int = 5000,
     growth_limit: float = 1e7,
@@ -236,7 +256,7 @@ def template_fixed_point(
     inflated and certified (see the module docstring)."""
     t0 = time.perf_counter()
     maps = [np.atleast_2d(np.asarray(M, dtype=float)) for M in maps]
-    precheck_maps(maps, name)
+    precheck_maps(maps, name, labels)
     offsets = np.atleast_2d(offsets)
     k = F.shape[0]
     Mq = np.vstack([F @ M for M in maps])
@@ -254,9 +274,10 @@ def template_fixed_point(
         top = float(np.max(np.abs(c)))
         if not np.isfinite(top) or top > growth_limit * scale0:
             raise NoInvariantSetError(
-                f"{name}: the set grew by a factor {top / scale0:.3g} without converging: the"
-                " switched error dynamics are not stable under admissible switching; change the"
-                " gains or the dropout bounds"
+                f"{name}: the template iteration did not converge with these {k} template"
+                f" directions (the set grew by a factor {top / scale0:.3g}); add template"
+                " directions, or change the gains"
+                + ("" if len(maps) == 1 else " or the dropout bounds")
             )
         if step <= rtol * top:
             break
