@@ -16,16 +16,19 @@ from typing import Any
 
 import numpy as np
 
-from .directions import adapted_directions, lyapunov_axes, unit_rows
+from .directions import adapted_directions, lyapunov_axes, lyapunov_metric, unit_rows
 from .policy import multiplier_margins, policy_fixed_point
-from .support import support
+from .support import support, support_upper
 from .template import Certificate, NoInvariantSetError, TemplateResult
 
 
 def default_cap(n: int, n_maps: int) -> int:
-    """Template size used above three states: ``100 n`` directions (400 at n = 4, 800 at
-    n = 8), a little more for many maps."""
-    return int(100 * n + 10 * min(n_maps, 20))
+    """Template size used above three states: ``100 n`` directions for one map (mRPI: 400 at
+    n = 4, 800 at n = 8; its chains are exact and cheap), ``60 n + 10 M`` for ``M`` maps
+    (GRPI, ERPI: most queries need an LP)."""
+    if n_maps == 1:
+        return int(100 * n)
+    return int(60 * n + 10 * min(n_maps, 20))
 
 
 def adaptive_fixed_point(
@@ -37,7 +40,7 @@ def adaptive_fixed_point(
     c0: Any | None = None,
     weight_tol: float = 1e-4,
     cap: int | None = None,
-    rtol: float = 1e-9,
+    rtol: float = 1e-6,
     certify: bool = True,
     hint: str = "",
 ) -> TemplateResult:
@@ -52,7 +55,8 @@ def adaptive_fixed_point(
     c0 : callable ``F -> (k,)`` start values (default: supports of ``co{O_0 ∪ M_m O_0 ⊕ R_m}``
         or of the offsets), any values; near the fixed point saves LP rounds.
     weight_tol, cap : adapted-template closure (:func:`.directions.adapted_directions`).
-    rtol : relative decrease at which the policy iteration stops.
+    rtol : relative decrease at which the policy iteration stops (every round's point is
+        already invariant, so this only trades rounds for tightness).
     certify : run the multiplier certificate (else the certificate is marked "none").
     hint : what the user can change, appended to failure messages.
     """
@@ -62,10 +66,11 @@ def adaptive_fixed_point(
     parts = [np.eye(n), -np.eye(n)]
     if base is not None and len(base):
         parts.append(unit_rows(base))
-    parts.append(lyapunov_axes(maps))
+    P = lyapunov_metric(maps)
+    parts.append(lyapunov_axes(maps, P))
     cap = default_cap(n, len(maps)) if cap is None else int(cap)
-    F = adapted_directions(maps, np.vstack(parts), weight_tol=weight_tol, cap=cap)
-    offs = np.vstack([support(R, F) for _, R in branches])
+    F = adapted_directions(maps, np.vstack(parts), weight_tol=weight_tol, cap=cap, metric=P)
+    offs = np.vstack([support_upper(R, F) for _, R in branches])
     floor = None if O0 is None else support(O0, F)
     if c0 is not None:
         start = np.asarray(c0(F), dtype=float)
@@ -78,8 +83,8 @@ def adaptive_fixed_point(
     if not res.converged:
         raise NoInvariantSetError(
             f"{name}: the template fixed point did not converge with these {len(F)} template"
-            f" directions ({res.reason} after {res.rounds} LP rounds); {hint or 'add template'}"
-            " directions (extra_directions) or change the gains"
+            f" directions ({res.reason}); "
+            + (hint or "add template directions (extra_directions) or change the gains")
         )
     c = res.c
     k = len(F)
@@ -102,6 +107,6 @@ def adaptive_fixed_point(
             return TemplateResult(F, c_try, res.rounds, time.perf_counter() - t0, cert)
     raise NoInvariantSetError(
         f"{name}: the template set found with {k} directions could not be certified invariant"
-        f" (worst LP-duality margin {np.min(margin):.3e} after inflating by 0.1%);"
-        f" {hint or 'add template directions (extra_directions) or change the gains'}"
+        f" (worst LP-duality margin {np.min(margin):.3e} after inflating by 0.1%); "
+        + (hint or "add template directions (extra_directions) or change the gains")
     )

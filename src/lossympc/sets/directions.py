@@ -9,9 +9,9 @@ fixed point exact up to the chain tails, whose weight ``||M_{m_k}' ... M_{m_1}' 
 contractive maps. For one map ``Φ`` (an mRPI set) the chains are ``f, Φ'f, Φ'^2 f, ...``.
 
 Base directions: ``±e_i``, the caller's directions (facets of X, rows of K, ...) and the
-axes of a Lyapunov ellipsoid of the maps (``±`` eigenvectors of ``P`` with
-``Σ_m M_m' P M_m - P = -I``... solved per map and summed), which follow the shape of
-the set where the coordinate axes do not.
+axes of a Lyapunov ellipsoid of the maps (:func:`lyapunov_metric`), which follow the
+shape of the set where the coordinate axes do not; chain weights are measured in the
+dual norm of that ellipsoid, in which the maps contract.
 """
 
 from __future__ import annotations
@@ -29,17 +29,41 @@ def unit_rows(F: np.ndarray) -> np.ndarray:
     return F[nr > 0] / nr[nr > 0, None]
 
 
-def lyapunov_axes(maps: list[np.ndarray]) -> np.ndarray:
-    """``±`` eigenvectors of ``P = Σ_m P_m``, ``M_m' P_m M_m - P_m = -I`` (maps with
-    spectral radius < 1 only); an empty array when no map qualifies."""
+def _contraction(P: np.ndarray, maps: list[np.ndarray]) -> float:
+    """``max_m ||M_m||_P`` (induced by ``||x||_P = sqrt(x'Px)``)."""
+    Lc = np.linalg.cholesky(P)  # P = Lc Lc'
+    Li = np.linalg.inv(Lc)
+    return max(float(np.linalg.norm(Lc.T @ M @ Li.T, 2)) for M in maps)
+
+
+def lyapunov_metric(maps: list[np.ndarray]) -> np.ndarray:
+    """A quadratic norm ``x'Px`` in which the maps contract as much as we can cheaply find:
+    among the Lyapunov solutions ``M_m' P_m M_m - P_m = -I`` of the stable maps and their
+    normalized sum, the one with the least ``max_m ||M_m||_P``; the identity when no map is
+    stable. (Only a heuristic for the template's weights and axes; nothing relies on it.)"""
     n = maps[0].shape[0]
-    P = np.zeros((n, n))
+    cands = [np.eye(n)]
     for M in maps:
         if np.max(np.abs(np.linalg.eigvals(M))) < 1.0 - 1e-9:
             Pm = solve_discrete_lyapunov(M.T, np.eye(n))
-            P += (Pm + Pm.T) / (2 * np.trace(Pm))
-    if not np.any(P):
-        return np.zeros((0, n))
+            cands.append((Pm + Pm.T) / (2 * np.trace(Pm)))
+    if len(cands) > 2:
+        cands.append(sum(cands[1:]) / (len(cands) - 1))
+    best, val = cands[0], np.inf
+    for P in cands:
+        try:
+            v = _contraction(P, maps)
+        except np.linalg.LinAlgError:
+            continue
+        if v < val:
+            best, val = P, v
+    return best
+
+
+def lyapunov_axes(maps: list[np.ndarray], P: np.ndarray | None = None) -> np.ndarray:
+    """``±`` eigenvectors of the metric ``P`` (default :func:`lyapunov_metric`): the axes of
+    an ellipsoid the maps contract, which follow the set's shape where ``±e_i`` do not."""
+    P = lyapunov_metric(maps) if P is None else P
     _, V = np.linalg.eigh(P)
     return np.vstack([V.T, -V.T])
 
@@ -51,6 +75,7 @@ def adapted_directions(
     weight_tol: float = 1e-3,
     cos_tol: float = 1e-10,
     cap: int = 400,
+    metric: np.ndarray | None = None,
 ) -> np.ndarray:
     """Close a base template under the adjoint maps ``f -> M_m' f / ||M_m' f||``.
 
@@ -69,12 +94,22 @@ def adapted_directions(
         chains exact).
     cap : int
         At most this many directions in all (the heaviest chains are expanded first).
+    metric : (n, n) positive definite ``P``, optional
+        Weights are measured in the dual norm ``sqrt(g' P^{-1} g)`` (relative to the chain's
+        base): with ``P`` a norm the maps contract (:func:`lyapunov_metric`), the weights
+        decay along every chain even for non-normal maps whose Euclidean norm exceeds 1.
 
     Returns
     -------
     (K, n) array of unit rows, ``K <= max(cap, k)``; the first rows are the base.
     """
     maps = [np.atleast_2d(np.asarray(M, dtype=float)) for M in maps]
+    n = maps[0].shape[0]
+    Pinv = np.linalg.inv(metric) if metric is not None else np.eye(n)
+
+    def dnorm(v: np.ndarray) -> float:
+        return float(np.sqrt(max(v @ Pinv @ v, 0.0)))
+
     B = unit_rows(base)
     out: list[np.ndarray] = []
 
@@ -95,8 +130,10 @@ def adapted_directions(
         for M in maps:
             g = M.T @ f
             ng = float(np.linalg.norm(g))
-            w = -negw * ng
-            if ng == 0.0 or w < weight_tol:
+            if ng == 0.0:
+                continue
+            w = -negw * dnorm(g) / dnorm(f)
+            if w < weight_tol:
                 continue
             u = g / ng
             if is_new(u):

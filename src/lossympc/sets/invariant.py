@@ -120,7 +120,7 @@ def _run(
         method = "template value iteration"
     else:
         res = adaptive_fixed_point(
-            name, branches, F, O0=O0, rtol=kw.get("rtol", 1e-9),
+            name, branches, F, O0=O0, rtol=max(kw.get("rtol", 1e-9), 1e-6),
             certify=kw.get("certify", True),
             hint="add template directions (directions=...), change the gains or the dropout"
                  " bounds",
@@ -217,7 +217,7 @@ def error_bound(
     c = hO.copy()
     for M, R in branches:
         # above three states: duality-proven bounds (chain multipliers, local LPs), sound
-        hM = proven_bounds(O.A, O.b, F @ M) if high else support(O, F @ M)
+        hM = proven_bounds(O.A, O.b, F @ M, 32) if high else support(O, F @ M)
         c = np.maximum(c, hM + support(R, F))
     c = c * (1 + 1e-9) + 1e-12 * float(np.max(np.abs(c)))  # strict, for the LP check
     E = _with_vertices(Polytope(F, c))
@@ -225,7 +225,7 @@ def error_bound(
     if certify:
         G = np.vstack([E.A] + [E.A @ M for M, _ in branches])
         if O.dim > 3:
-            h, method = proven_bounds(O.A, O.b, G), "lp-dual (multipliers)"
+            h, method = proven_bounds(O.A, O.b, G, 64), "lp-dual (multipliers)"
         else:
             h, method = proven_support(O.A, O.b, G)
         offs = np.concatenate([np.zeros(len(F))] + [support(R, E.A) for _, R in branches])
@@ -409,7 +409,7 @@ def _mrpi_template(Phi, W, eps, directions, extra, s_max, t0) -> InvariantSet:
     for weight_tol, cap_mult in ((1e-4, 1), (1e-5, 2)):
         res = adaptive_fixed_point(
             "mRPI", [(Phi, W)], base, c0=lambda F: support(Fs, F), weight_tol=weight_tol,
-            cap=cap_mult * default_cap(n, 1), rtol=1e-10, hint=hint,
+            cap=cap_mult * default_cap(n, 1), rtol=1e-9, hint=hint,
         )
         Z = Polytope(res.F, res.c)
         gap = float(np.max(support_lp(Z.A, Z.b, Bd) - hFs))

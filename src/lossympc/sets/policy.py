@@ -131,7 +131,7 @@ def policy_fixed_point(
     rtol: float = 1e-9,
     max_rounds: int = 60,
     growth_limit: float = 1e7,
-    local_rows: int | None = 48,
+    local_rows: int | None = 32,
 ) -> PolicyResult:
     """A post-fixed point ``c`` of the template map (module docstring), near its least one.
 
@@ -250,7 +250,7 @@ def multiplier_margins(
     whose support is ``floor``)."""
     k = F.shape[0]
     G = np.vstack([F @ M for M in maps])
-    bound = proven_bounds(F, c, G)
+    bound = proven_bounds(F, c, G, 64)
     need = np.max(bound.reshape(len(maps), k) + np.atleast_2d(offsets), axis=0)
     if floor is not None:
         need = np.maximum(need, floor)

@@ -14,6 +14,25 @@ from typing import Any
 import numpy as np
 
 
+def support_upper(s: Any, D: np.ndarray, local_rows: int | None = 32) -> np.ndarray:
+    """Upper bounds on the support of ``s`` in the rows of ``D``: exact except for polytopes
+    above three dimensions (also inside a :class:`LinearSum`), which get bounds proven by LP
+    duality on their nearest ``local_rows`` facets (:func:`.policy.proven_bounds`) — sound
+    for outer bounds and certificates, and far cheaper than one full LP per direction."""
+    from .policy import proven_bounds
+    from .polytope import Polytope
+
+    D = np.atleast_2d(np.asarray(D, dtype=float))
+    if isinstance(s, LinearSum):
+        h = np.zeros(D.shape[0])
+        for M, S in s.terms:
+            h += support_upper(S, D @ M, local_rows)
+        return h
+    if isinstance(s, Polytope) and s.dim > 3 and len(D) > 4 and s.n_constraints > 2 * s.dim:
+        return proven_bounds(s.A, s.b, D, local_rows)
+    return support(s, D)
+
+
 def support(s: Any, D: np.ndarray) -> np.ndarray:
     """Support values of ``s`` (anything with ``.support``, or a point array) for rows of ``D``."""
     D = np.atleast_2d(np.asarray(D, dtype=float))
