@@ -94,8 +94,12 @@ def adaptive_fixed_point(
         return TemplateResult(F, c, res.rounds, time.perf_counter() - t0, cert)
     top = float(np.max(np.abs(c)))
     margin = None
-    for delta in (1e-7, 1e-6, 1e-5, 1e-4, 1e-3):
-        c_try = c * (1 + delta) + delta * 1e-3 * top
+    for delta in (1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3):
+        # strict margin: re-solve the last multipliers' map with raised offsets (an
+        # absolute inflation of c would not do: non-normal maps have multipliers summing > 1)
+        c_try = res.strict(delta * (np.abs(offs).max(axis=0) + 1e-3 * top))
+        if c_try is None:
+            c_try = c * (1 + delta)
         margin = multiplier_margins(F, c_try, maps, offs, floor)
         if np.min(margin) >= 0:
             m = float(np.min(margin))

@@ -43,6 +43,16 @@ class PolicyResult:
     lp_queries: int
     seconds: float
     reason: str = ""
+    policy: tuple | None = None  # (Lam, r) of the last multipliers, for a strict re-solve
+
+    def strict(self, slack: np.ndarray) -> np.ndarray | None:
+        """Fixed point of the last multipliers' map with offsets raised by ``slack``: then
+        ``T(c) <= T_Λ(c) <= c - slack``, a strict margin that absorbs LP round-off."""
+        if self.policy is None:
+            return None
+        Lam, r = self.policy
+        rs = r + np.asarray(slack)[None, :]
+        return _howard(Lam, rs, self.c)
 
 
 def _exact_multipliers(F: np.ndarray, G: np.ndarray, tol: float = 1e-11):
@@ -108,17 +118,31 @@ def _make_solver(F: np.ndarray, Q: np.ndarray, local_rows: int | None):
     """Support-LP multipliers at ``c`` for the queries ``Q`` (all rows or the nearest ones)."""
     k, n = F.shape
     if local_rows is None or local_rows + 2 * n >= k or len(Q) == 0:
-        return lambda c: support_duals(F, c, Q)[1]
+        return lambda c: _robust_duals(F, c, Q)
     Fu = F / np.linalg.norm(F, axis=1, keepdims=True)
     Qu = Q / np.linalg.norm(Q, axis=1, keepdims=True)
     near = np.argsort(-(Qu @ Fu.T), axis=1)[:, :local_rows]
     E = np.vstack([np.eye(n), -np.eye(n)])
     axes = [int(i) for i in np.flatnonzero(np.max(Fu @ E.T, axis=1) >= 1 - 1e-12)]
-    rows = np.array([np.unique(np.concatenate([nr, axes])) for nr in near], dtype=object)
+    rows = [np.unique(np.concatenate([nr, axes])) for nr in near]
     width = max(len(x) for x in rows)
     # pad with repeats of the first row (a duplicate constraint changes nothing)
     R = np.array([np.concatenate([x, np.full(width - len(x), x[0])]) for x in rows], dtype=int)
-    return lambda c: local_support_duals(F, c, Q, R)[1]
+
+    def solve(c: np.ndarray) -> np.ndarray:
+        try:
+            return local_support_duals(F, c, Q, R)[1]
+        except LPError:  # HiGHS gave up on the small LPs: all rows, then one LP per query
+            return _robust_duals(F, c, Q)
+
+    return solve
+
+
+def _robust_duals(F: np.ndarray, c: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    try:
+        return support_duals(F, c, Q)[1]
+    except LPError:
+        return np.vstack([support_duals(F, c, q[None, :])[1] for q in Q])
 
 
 def policy_fixed_point(
@@ -167,6 +191,7 @@ def policy_fixed_point(
     scale0 = max(float(np.max(np.abs(c))), 1e-300)
     queries = 0
     best = None  # the least post-fixed point found so far
+    last = None  # (Lam, r, fixed point) of the last multipliers with a finite fixed point
     for rnd in range(1, max_rounds + 1):
         Lam = Lam_fixed
         if len(lp_rows):
@@ -185,8 +210,9 @@ def policy_fixed_point(
         cf = _howard(Lam.tocsr(), r, np.maximum(Tc, c))
         if cf is None:
             if best is not None:  # keep the post-fixed point already found
-                return PolicyResult(best, True, rnd, queries, time.perf_counter() - t0,
-                                    "multipliers at the last point admit no smaller fixed point")
+                return PolicyResult(last[2], True, rnd, queries, time.perf_counter() - t0,
+                                    "multipliers at the last point admit no smaller fixed point",
+                                    policy=last[:2])
             # multipliers at c admit no finite fixed point yet: one value-iteration step
             c = np.maximum(Tc, c) * (1 + 1e-3) + 1e-9 * scale0
             top = float(np.max(np.abs(c)))
@@ -202,12 +228,15 @@ def policy_fixed_point(
         # post-fixed points of a monotone map
         new = cf if best is None else np.minimum(best, cf)
         if best is not None and np.max(best - new) <= rtol * top:
-            return PolicyResult(new, True, rnd, queries, time.perf_counter() - t0)
+            return PolicyResult(cf, True, rnd, queries, time.perf_counter() - t0,
+                                policy=(Lam.tocsr(), r))
         best = new
+        last = (Lam.tocsr(), r, cf)
         c = new
     if best is not None:
-        return PolicyResult(best, True, max_rounds, queries, time.perf_counter() - t0,
-                            "round budget reached (post-fixed, maybe not least)")
+        return PolicyResult(last[2], True, max_rounds, queries, time.perf_counter() - t0,
+                            "round budget reached (post-fixed, maybe not least)",
+                            policy=last[:2])
     return PolicyResult(c, False, max_rounds, queries, time.perf_counter() - t0,
                         f"no invariant template set within {max_rounds} LP rounds")
 
