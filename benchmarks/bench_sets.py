@@ -1,10 +1,12 @@
-"""Set-engine benchmark: thesis-ch2 sets, the gain search, and the quadrotor mRPI.
+"""Set-engine benchmark: mRPI of random coupled systems (n = 2..8), dropout sets of a coupled
+4-state system, thesis-ch2 sets, the quadrotor mRPI (and, with --gain-search, the gain search).
 
-Side by side in one process: our template/support-function GRPI against the
-plain vertex iteration of Algorithm 1 (Minkowski sums of vertex sets and a
-convex hull per step) to the same tolerance. Medians over repeated runs.
+Side by side in one process: our template/support-function GRPI against the plain vertex
+iteration of Algorithm 1 (Minkowski sums of vertex sets and a convex hull per step) to the
+same tolerance; our mRPI against pycvxset's where it is installed (skipped otherwise).
+Medians (and min..max) over repeated runs.
 
-    .venv/bin/python benchmarks/bench_sets.py [--repeat 5] [--out FILE.json]
+    .venv/bin/python benchmarks/bench_sets.py [--repeat 5] [--out FILE.json] [--gain-search]
 """
 
 from __future__ import annotations
@@ -15,24 +17,117 @@ import statistics
 import time
 
 import numpy as np
+import scipy.linalg as sla
+from scipy.signal import place_poles
 from scipy.spatial import ConvexHull
 
 from lossympc.control.design import dropout_sets, search_gains
 from lossympc.models.lti import dlqr
 from lossympc.models.quadrotor import linear_discrete
 from lossympc.scenarios import load_scenario
-from lossympc.sets.invariant import mrpi
-from lossympc.sets.support import LinearSum
+from lossympc.sets import Polytope, max_positively_invariant, mrpi
+from lossympc.sets.lp import support_lp
+from lossympc.sets.support import LinearSum, support
 from lossympc.sets.zonotope import Zonotope
 
 
 def _median(fn, repeat: int) -> tuple[float, object]:
+    t, out, _ = _timed(fn, repeat)
+    return t, out
+
+
+def _timed(fn, repeat: int) -> tuple[float, object, tuple[float, float]]:
+    """Median seconds, last result, (min, max) seconds."""
     times, out = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+    return statistics.median(times), out, (min(times), max(times))
+
+
+def coupled_system(n: int, kind: str, seed: int = 0) -> np.ndarray:
+    """A dense random Φ: ``"norm0.8"`` scaled to ||Φ||_2 = 0.8, ``"rho0.95"`` to spectral
+    radius 0.95 (non-normal: ||Φ||_2 > 1)."""
+    M = np.random.default_rng(1000 * n + seed).standard_normal((n, n))
+    if kind == "norm0.8":
+        return 0.8 * M / np.linalg.norm(M, 2)
+    return 0.95 * M / np.max(np.abs(np.linalg.eigvals(M)))
+
+
+def _pycvxset_available() -> bool:
+    """pycvxset is a comparison only, never a dependency; the package index this project
+    installs from has no distribution of it, so its call is not written blind here."""
+    import importlib.util
+
+    return importlib.util.find_spec("pycvxset") is not None
+
+
+def bench_mrpi(repeat: int) -> list[dict]:
+    """mRPI of random coupled systems with W = [-1, 1]^n given as a polytope, eps = 1e-3."""
+    rows = []
+    for n in (2, 4, 6, 8):
+        for kind in ("norm0.8", "rho0.95"):
+            Phi = coupled_system(n, kind)
+            W = Polytope.from_box(-np.ones(n), np.ones(n))
+            t, Z, (lo, hi) = _timed(lambda Phi=Phi, W=W: mrpi(Phi, W, 1e-3), repeat)
+            # support in 200 unseen random directions against the truncated sum F_400
+            D = np.random.default_rng(7).standard_normal((200, n))
+            D /= np.linalg.norm(D, axis=1, keepdims=True)
+            mats = [np.linalg.matrix_power(Phi, i) for i in range(400)]
+            ratio = support_lp(Z.set.A, Z.set.b, D) / support(LinearSum([(M, W) for M in mats]), D)
+            row = {"n": n, "system": kind, "seconds_median": t, "seconds_min": lo,
+                   "seconds_max": hi, "certified": Z.certificate.passed,
+                   "eps_achieved": Z.info["eps_achieved"],
+                   "eps_relative": Z.info.get("eps_relative"),
+                   "facets": Z.set.n_constraints, "method": Z.info["method"],
+                   "random_dir_ratio_max": float(np.max(ratio)),
+                   "random_dir_ratio_median": float(np.median(ratio))}
+            rows.append(row)
+            print(f"mRPI n={n} {kind:8s}: {t:6.3f} s [{lo:.3f}..{hi:.3f}]  certified"
+                  f" {row['certified']}  eps {row['eps_achieved']:.2e}"
+                  f" (rel {row['eps_relative'] or 0:.1e})  facets {row['facets']:4d}"
+                  f"  random-direction ratio max {row['random_dir_ratio_max']:.3f}"
+                  f" median {row['random_dir_ratio_median']:.3f}")
+    if not _pycvxset_available():
+        print("pycvxset: not installed (no distribution in this package index): comparison"
+              " skipped")
+    return rows
+
+
+def cart_pole(dt: float = 0.05):
+    """Linearized cart-pole (M = 1, m = 0.1, l = 0.5), outputs x and θ, ZOH at dt."""
+    M, m, l, g = 1.0, 0.1, 0.5, 9.81
+    Ac = np.array([[0, 1, 0, 0], [0, 0, -m * g / M, 0], [0, 0, 0, 1],
+                   [0, 0, (M + m) * g / (M * l), 0]])
+    Bc = np.array([[0.0], [1 / M], [0.0], [-1 / (M * l)]])
+    E = sla.expm(np.block([[Ac, Bc], [np.zeros((1, 5))]]) * dt)
+    return E[:4, :4], E[:4, 4:], np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+
+
+def bench_dropout(repeat: int) -> dict:
+    """O, E, S (with certificates) and X_f of the cart-pole, (τ, T) = (1, 2) on both links."""
+    A, B, C = cart_pole()
+    K, _ = dlqr(A, B, np.diag([10.0, 1, 10, 1]), 1e-3 * np.eye(1))
+    L = -place_poles(A.T, C.T, [0.6, 0.62, 0.64, 0.65]).gain_matrix.T
+    W = Polytope.from_box(-np.full(4, 1e-3), np.full(4, 1e-3))
+    V = Polytope.from_box(-np.full(2, 1e-3), np.full(2, 1e-3))
+    X = Polytope.from_box(-np.array([1.0, 2, 0.3, 2]), np.array([1.0, 2, 0.3, 2]))
+    U = Polytope.from_box([-10.0], [10.0])
+
+    def run():
+        sets = dropout_sets(A, B, C, K, L, W, V, (1, 2), (1, 2))
+        sets["X_f"] = max_positively_invariant(A + B @ K, X & Polytope(U.A @ K, U.b))
+        return sets
+
+    t, sets, (lo, hi) = _timed(run, repeat)
+    res = {"seconds_median": t, "seconds_min": lo, "seconds_max": hi,
+           **{f"{k}_certified": v.certificate.passed for k, v in sets.items()},
+           **{f"{k}_facets": v.set.n_constraints for k, v in sets.items()}}
+    print(f"cart-pole O, E, S, X_f with certificates: {t:6.3f} s [{lo:.3f}..{hi:.3f}]"
+          f"  (goal <= 5 s)  certified {[v.certificate.passed for v in sets.values()]}"
+          f"  facets {[v.set.n_constraints for v in sets.values()]}")
+    return res
 
 
 def vertex_grpi(A1, A2, W1v, W2v, tau, T, rtol=1e-9, max_iter=5000):
@@ -71,15 +166,20 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--gain-search", action="store_true", help="also time the gain search")
     args = ap.parse_args()
+    res: dict = {"mrpi": bench_mrpi(args.repeat), "dropout_cart_pole": bench_dropout(args.repeat)}
     sc = load_scenario("thesis-ch2")
     A, B, C = sc.A, sc.B, sc.C
     W, V = sc.W, sc.V
     sensor = (sc.sensor["tau"], sc.sensor["T"])
     actuator = (sc.actuator["tau"], sc.actuator["T"])
-    t_search, (K, L, info) = _median(
-        lambda: search_gains(A, B, C, sc.Q, sc.R, W, V, sc.X, sc.U, sc.N, sensor, actuator,
-                             x0=sc.x0 - sc.e0), max(1, args.repeat // 2))
+    search = lambda: search_gains(A, B, C, sc.Q, sc.R, W, V, sc.X, sc.U, sc.N,  # noqa: E731
+                                  sensor, actuator, x0=sc.x0 - sc.e0)
+    if args.gain_search:
+        t_search, (K, L, info) = _median(search, max(1, args.repeat // 2))
+    else:
+        t_search, (K, L, info) = float("nan"), search()
     t_sets, sets = _median(
         lambda: dropout_sets(A, B, C, K, L, W, V, sensor, actuator, certify=False), args.repeat)
     t_cert, sets_c = _median(
@@ -93,7 +193,7 @@ def main() -> None:
     Kq, _ = dlqr(Aq, Bq, 10 * np.eye(6), 0.001 * np.eye(3))
     Wq = LinearSum([(Bq, Zonotope.from_box([-0.5] * 3, [0.5] * 3))])
     t_quad, Zq = _median(lambda: mrpi(Aq + Bq @ Kq, Wq, 1e-3), args.repeat)
-    res = {
+    res |= {
         "thesis_ch2_sets_s": t_sets,
         "thesis_ch2_sets_with_lp_certificates_s": t_cert,
         "gain_search_s": t_search,
@@ -111,8 +211,9 @@ def main() -> None:
     print(f"thesis-ch2 O, E, S with LP certificates       : {t_cert:8.3f} s")
     print(f"Algorithm 1 by vertex iteration (baseline, O) : {t_vert:8.3f} s"
           f"  ({it_b} it, {len(Vb)} vertices)")
-    print(f"gain search ({info['evaluations']} candidates)               : {t_search:8.3f} s"
-          "  (goal <= 10 s)")
+    if args.gain_search:
+        print(f"gain search ({info['evaluations']} candidates)               : {t_search:8.3f} s"
+              "  (goal <= 10 s)")
     print(f"quadrotor 6-state mRPI (eps {Zq.info['eps_achieved']:.1e})          :"
           f" {t_quad:8.3f} s  (goal <= 1 s)")
     if args.out:

@@ -46,6 +46,19 @@ def lp_support(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> np.ndarray:
     return (res.x.reshape(k, n) * D).sum(axis=1)
 
 
+def vertex_support_fn(P: Polytope):
+    """Support function of ``{x : A x <= b}`` from its vertices, enumerated here by Qhull
+    (origin interior), cross-checked against HiGHS on 40 random directions."""
+    from scipy.spatial import HalfspaceIntersection
+
+    V = HalfspaceIntersection(np.hstack([P.A, -P.b[:, None]]), np.zeros(P.dim)).intersections
+    assert np.max(V @ P.A.T - P.b) <= 1e-9 * np.max(P.b)
+    D = random_dirs(P.dim, 40, 99)
+    assert np.allclose((D @ V.T).max(axis=1), lp_support(P.A, P.b, D), rtol=1e-8,
+                       atol=1e-12 * np.max(P.b))
+    return lambda G: (np.atleast_2d(G) @ V.T).max(axis=1)
+
+
 def lp_maximizers(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> np.ndarray:
     D = np.atleast_2d(D)
     k, n = D.shape
@@ -251,7 +264,8 @@ def test_cart_pole_dropout_sets_invariant_under_every_phase_map(cart_pole_sets):
     """(τ, T) = (1, 2) on both links. O: every phase map ``A^b A1^a`` (a = 1, b <= 2) with its
     disturbance sum maps O into O; E: contains O and every error reached inside a phase;
     S: every ERPI map ``A^b Φ`` with ``D = -L C E ⊕ -L V`` maps S into S. Supports of the
-    H-polytopes by LPs solved here, of the boxes by hand; one block LP per polytope."""
+    H-polytopes from their vertices enumerated here (cross-checked with linprog), of the
+    boxes by hand."""
     A, B, C, K, L, w, v, sets = cart_pole_sets
     O, E, S = sets["O"].set, sets["E"].set, sets["S"].set
     A1, Phi, I4 = A + L @ C, A + B @ K, np.eye(4)
@@ -262,8 +276,9 @@ def test_cart_pole_dropout_sets_invariant_under_every_phase_map(cart_pole_sets):
     terms = [[(mpow(A, b) @ M, h) for M, h in W1] + [(mpow(A, j), w) for j in range(b)]
              for b in range(T + 1)]
     kO, kE, kS = len(O.b), len(E.b), len(S.b)
-    hO = lp_support(O.A, O.b, np.vstack([O.A @ M for M in maps] + [E.A @ M for M in maps]
-                                        + [E.A]))
+    sO, sE, sS = vertex_support_fn(O), vertex_support_fn(E), vertex_support_fn(S)
+    hO = sO(np.vstack([O.A @ M for M in maps] + [E.A @ M for M in maps]
+                            + [E.A]))
     for b in range(T + 1):
         lhs = hO[b * kO:(b + 1) * kO] + _sum_terms_support(terms[b], O.A)
         assert np.all(lhs <= O.b + 1e-9 * np.max(O.b)), b
@@ -272,8 +287,8 @@ def test_cart_pole_dropout_sets_invariant_under_every_phase_map(cart_pole_sets):
         assert np.all(lhs <= E.b + 1e-9 * np.max(E.b)), b
     assert np.all(hO[-kE:] <= E.b + 1e-12)  # O ⊆ E
     # S: Φ then b dropouts; D enters through Φ^0 and A^j, j < b: D = -L C E ⊕ -L V
-    hS = lp_support(S.A, S.b, np.vstack([S.A @ mpow(A, b) @ Phi for b in range(T + 1)]))
-    hD_E = lp_support(E.A, E.b, np.vstack([S.A @ mpow(A, j) @ (-L @ C) for j in range(T + 1)]))
+    hS = sS(np.vstack([S.A @ mpow(A, b) @ Phi for b in range(T + 1)]))
+    hD_E = sE(np.vstack([S.A @ mpow(A, j) @ (-L @ C) for j in range(T + 1)]))
     for b in range(T + 1):
         lhs = hS[b * kS:(b + 1) * kS].copy()
         for j in [b] + list(range(b)):  # A^b Φ^0 D and A^j D

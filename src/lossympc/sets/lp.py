@@ -117,14 +117,15 @@ def support_duals(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> tuple[np.ndarr
 
 
 def local_support_duals(
-    A: np.ndarray, b: np.ndarray, D: np.ndarray, rows: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    A: np.ndarray, b: np.ndarray, D: np.ndarray, rows: np.ndarray, *, return_x: bool = False
+) -> tuple[np.ndarray, ...]:
     """Like :func:`support_duals`, but query ``q`` sees only the constraints ``rows[q]``
     (an index array per query, e.g. the facets nearest to ``D[q]`` and the ``±e_i``).
 
     Dropping constraints enlarges the polytope, so each value is an upper bound on the true
     support and each multiplier (zero on the dropped rows) is dual feasible for the full
-    system: the bounds stay sound, at a fraction of the LP size.
+    system: the bounds stay sound, at a fraction of the LP size. With ``return_x`` the
+    maximizers (``(k, n)``) come third.
     """
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -146,6 +147,8 @@ def local_support_duals(
     mu = np.maximum(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0).reshape(k, r)
     lam = np.zeros((k, m))
     np.add.at(lam, (np.repeat(np.arange(k), r), rows.ravel()), mu.ravel())
+    if return_x:
+        return np.einsum("ij,ij->i", D, X), lam, X
     return np.einsum("ij,ij->i", D, X), lam
 
 

@@ -129,13 +129,85 @@ def _make_solver(F: np.ndarray, Q: np.ndarray, local_rows: int | None):
     # pad with repeats of the first row (a duplicate constraint changes nothing)
     R = np.array([np.concatenate([x, np.full(width - len(x), x[0])]) for x in rows], dtype=int)
 
+    cache = _BasisCache(F, Q, R)
+
     def solve(c: np.ndarray) -> np.ndarray:
-        try:
-            return local_support_duals(F, c, Q, R)[1]
-        except LPError:  # HiGHS gave up on the small LPs: all rows, then one LP per query
-            return _robust_duals(F, c, Q)
+        lam = np.zeros((len(Q), k))
+        keep = cache.reuse(c, lam)
+        todo = np.flatnonzero(~keep)
+        if len(todo):
+            try:
+                _, lt, X = local_support_duals(F, c, Q[todo], R[todo], return_x=True)
+                cache.store(todo, c, lt, X)
+            except LPError:  # HiGHS gave up on the small LPs: all rows, one LP per query
+                lt = _robust_duals(F, c, Q[todo])
+            lam[todo] = lt
+        return lam
 
     return solve
+
+
+class _BasisCache:
+    """Optimal bases of the local support LPs, reused while they stay optimal.
+
+    A basis ``B`` (n rows) with multiplier ``μ = F_B'^{-1} g >= 0`` is optimal at ``c`` iff
+    its vertex ``x = F_B^{-1} c_B`` satisfies the query's rows; ``μ`` does not depend on
+    ``c``, so between policy rounds most queries need no LP (simplex warm start by hand).
+    """
+
+    def __init__(self, F: np.ndarray, Q: np.ndarray, R: np.ndarray) -> None:
+        self.F, self.Q, self.R = F, Q, R
+        n = F.shape[1]
+        self.B = np.zeros((len(Q), n), dtype=int)
+        self.mu = np.zeros((len(Q), n))
+        self.ok = np.zeros(len(Q), dtype=bool)
+        self.FB_inv = np.zeros((len(Q), n, n))
+
+    def store(self, idx: np.ndarray, c: np.ndarray, lam: np.ndarray, X: np.ndarray) -> None:
+        F, n = self.F, self.F.shape[1]
+        scale = max(1.0, float(np.max(np.abs(c))))
+        for q, lq, x in zip(idx, lam, X, strict=True):
+            rows = self.R[q]
+            slack = c[rows] - F[rows] @ x
+            tight = np.unique(rows[slack <= 1e-9 * scale])
+            order = tight[np.argsort(-lq[tight])]
+            chosen: list[int] = []
+            for j in order:
+                trial = F[chosen + [int(j)]]
+                if np.linalg.matrix_rank(trial, tol=1e-9) == len(chosen) + 1:
+                    chosen.append(int(j))
+                if len(chosen) == n:
+                    break
+            self.ok[q] = False
+            if len(chosen) < n:
+                continue
+            FB = F[chosen]
+            try:
+                inv = np.linalg.inv(FB)
+            except np.linalg.LinAlgError:
+                continue
+            mu = inv.T @ self.Q[q]
+            if np.min(mu) < -1e-10 * max(1.0, float(np.max(np.abs(mu)))):
+                continue
+            self.B[q], self.mu[q], self.FB_inv[q], self.ok[q] = chosen, np.maximum(mu, 0), inv, True
+
+    def reuse(self, c: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Fill ``lam`` for the queries whose stored basis is still optimal at ``c``."""
+        keep = self.ok.copy()
+        idx = np.flatnonzero(keep)
+        if len(idx) == 0:
+            return keep
+        x = np.einsum("qij,qj->qi", self.FB_inv[idx], c[self.B[idx]])
+        F = self.F
+        scale = max(1.0, float(np.max(np.abs(c))))
+        Rq = self.R[idx]
+        viol = np.einsum("qrj,qj->qr", F[Rq], x) - c[Rq]
+        good = np.max(viol, axis=1) <= 1e-9 * scale
+        keep[idx[~good]] = False
+        gi = idx[good]
+        for q in gi:
+            lam[q, self.B[q]] = self.mu[q]
+        return keep
 
 
 def _robust_duals(F: np.ndarray, c: np.ndarray, Q: np.ndarray) -> np.ndarray:
