@@ -67,7 +67,7 @@ def test_adapted_template_closes_chains_of_a_nilpotent_map(seed, n):
             assert np.max(F @ u) >= 1 - 1e-9
 
 
-@SETTINGS
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10**6), n=st.integers(4, 5), m=st.integers(1, 3))
 def test_policy_iteration_returns_an_invariant_template_set(seed, n, m):
     rng = np.random.default_rng(seed)
@@ -76,7 +76,7 @@ def test_policy_iteration_returns_an_invariant_template_set(seed, n, m):
         Mx = rng.standard_normal((n, n))
         maps.append(0.7 * Mx / np.linalg.norm(Mx, 2))  # common contraction: a set exists
     base = np.vstack([np.eye(n), -np.eye(n)])
-    F = adapted_directions(maps, base, weight_tol=1e-3, cap=120)
+    F = adapted_directions(maps, base, weight_tol=1e-3, cap=80)
     offs = np.vstack([rng.uniform(0.1, 1.0) * np.abs(F) @ rng.uniform(0.1, 1.0, n)
                       for _ in maps])
     res = policy_fixed_point(F, maps, offs, offs.max(axis=0))

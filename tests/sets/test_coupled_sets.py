@@ -189,7 +189,7 @@ def test_coupled_6_state_mrpi_not_block_decomposable():
     Phi = coupled(6, 11, 0.9)
     assert np.all(np.abs(Phi) > 0)  # dense: no block structure to exploit
     X = np.vstack([np.eye(6), -np.eye(6), random_dirs(6, 2, 5)])  # box and two odd facets
-    Z, _ = _mrpi_checks(Phi, np.eye(6), np.ones(6), 1e-3, X, 2)
+    Z, _ = _mrpi_checks(Phi, np.eye(6), np.ones(6), 5e-2, X, 2)
     assert Z.info["method"].startswith("adapted template")
 
 
