@@ -153,6 +153,13 @@ def grpi(
     ``O0`` defaults to ``Λ = co{⊕_{j<b} A2^j W2 : b <= T}`` (dropouts before the
     first phase; contains ``{0}``), the thesis' first choice; any other start set
     (e.g. containing an initial estimation error) may be given.
+    Template (``directions``, default :func:`default_directions`, plus
+    ``extra_directions``): up to three states the set is the template fixed point in exactly
+    these normals; from four states they are "at least these": the engine adds ``±e_i``, a
+    Lyapunov basis and the chains ``f -> M'f`` of the phase maps (:mod:`.adaptive`), so the
+    returned polytope has more rows. Shapes: ``A1``, ``A2`` (n, n); sets of dimension n.
+    Raises :class:`NoInvariantSetError` naming a phase map (or product of two) with spectral
+    radius >= 1 when that proves no set exists, else saying the template did not converge.
     """
     _check_dwell(tau, T, "sensor")
     A1, A2 = np.atleast_2d(A1), np.atleast_2d(A2)
@@ -275,6 +282,13 @@ def erpi(
     Maps: ``Φ_K^g`` for ``g in Θ0+ = {1..tau-1}`` and ``A^b Φ_K^a`` for
     ``a in Θ1+ = {tau..2tau-1}``, ``b in Θ2+ = {0..T}``, from ``O_0 = {0}``.
     ``D`` is the artificial disturbance set (2.22) (it may be flat).
+    Template (``directions``, default :func:`default_directions`, plus
+    ``extra_directions``): up to three states the set is the template fixed point in exactly
+    these normals; from four states they are "at least these": the engine adds ``±e_i``, a
+    Lyapunov basis and the chains ``f -> M'f`` of the phase maps (:mod:`.adaptive`), so the
+    returned polytope has more rows. Shapes: ``Phi`` = A + B K and ``A`` (n, n); sets in R^n.
+    Raises :class:`NoInvariantSetError` naming a phase map (or product of two) with spectral
+    radius >= 1 when that proves no set exists, else saying the template did not converge.
     """
     _check_dwell(tau, T, "actuator")
     Phi, A = np.atleast_2d(Phi), np.atleast_2d(A)
