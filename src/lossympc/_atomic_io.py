@@ -4,6 +4,13 @@ Readers never see a half-written file, and a failed write leaves the target as i
 ``tempfile.mkstemp`` creates files readable by their owner only (0600); a result renamed
 from one would keep that mode, unlike a file written directly, so :func:`mkstemp` here
 gives the temporary file the mode a plain ``open(path, "w")`` would (0666 less the umask).
+
+Outputs are regular files only: :func:`check_output_file` refuses a target that exists as a
+device node, FIFO, socket or folder, and a symbolic link unless ``replace_symlink`` (the
+link itself is then replaced; a write never follows a link). :func:`check_output_dir` and
+:func:`ensure_dir` do the same for output folders and the folders inside them, so no write
+follows a symbolic link out of an output folder. Every writer goes through this module
+(:func:`atomic_path` checks its target).
 """
 
 from __future__ import annotations
@@ -11,10 +18,13 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from lossympc.errors import LossyMPCError
 
 
 def _umask() -> int:
@@ -33,6 +43,98 @@ def mkstemp(**kwargs: str | os.PathLike) -> tuple[int, str]:
     return fd, path
 
 
+class OutputPathError(LossyMPCError, ValueError):
+    """An output path that exists as something other than a regular file (or folder)."""
+
+
+def file_kind(mode: int) -> str:
+    """What ``stat`` mode ``mode`` is, in words ("a regular file", "a FIFO", ...)."""
+    for test, name in (
+        (stat.S_ISREG, "a regular file"),
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISLNK, "a symbolic link"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "a special file"
+
+
+def check_output_file(
+    path: str | os.PathLike, option: str = "output", *, replace_symlink: bool = False
+) -> None:
+    """Raise :class:`OutputPathError` unless ``path`` is absent or a regular file (or, with
+    ``replace_symlink``, a symbolic link, which a write then replaces without following).
+
+    ``option`` names the path in the message (e.g. ``"--out"``)."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if stat.S_ISREG(st.st_mode) or (stat.S_ISLNK(st.st_mode) and replace_symlink):
+        return
+    kind = file_kind(st.st_mode)
+    hint = (
+        "; lossympc does not write through links: add --force to replace the link itself, "
+        "or pick another path"
+        if stat.S_ISLNK(st.st_mode)
+        else "; lossympc writes only regular files: pick another path"
+    )
+    if stat.S_ISDIR(st.st_mode):
+        hint = "; give a file name inside it"
+    raise OutputPathError(f"{option} {os.fspath(path)}: is {kind}{hint}")
+
+
+def check_output_dir(
+    path: str | os.PathLike, option: str = "--out", *, follow_symlink: bool = False
+) -> None:
+    """Raise :class:`OutputPathError` unless ``path`` is absent or a folder, and its parent
+    is a folder. A symbolic link to a folder is accepted only with ``follow_symlink``
+    (``--force``)."""
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        if not path.parent.is_dir():
+            raise OutputPathError(
+                f"{option} {path}: folder '{path.parent}' does not exist; create it first"
+            ) from None
+        return
+    if stat.S_ISDIR(st.st_mode):
+        return
+    if stat.S_ISLNK(st.st_mode):
+        if follow_symlink and path.is_dir():
+            return
+        raise OutputPathError(
+            f"{option} {path}: is a symbolic link; lossympc does not write through links: "
+            "add --force to write into the folder it points to, or pick another path"
+        )
+    raise OutputPathError(
+        f"{option} {path}: is {file_kind(st.st_mode)}; give a folder for the results"
+    )
+
+
+def ensure_dir(path: str | os.PathLike, option: str = "output folder") -> Path:
+    """Create folder ``path`` if absent (its parent must exist); raise
+    :class:`OutputPathError` if it exists as anything but a real folder (a symbolic link
+    included: writes never follow a link out of an output folder)."""
+    path = Path(path)
+    try:
+        path.mkdir()
+    except FileExistsError:
+        pass
+    st = os.lstat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        raise OutputPathError(
+            f"{option} {path}: is {file_kind(st.st_mode)}, not a folder; lossympc writes only "
+            "into real folders: move it away or pick another --out"
+        )
+    return path
+
+
 def _fsync(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -42,10 +144,16 @@ def _fsync(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+def atomic_path(
+    path: str | os.PathLike, suffix: str = ".tmp", *, replace_symlink: bool = False
+) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` (ending in ``suffix``: some writers pick the
-    format from it); on success flush it and rename it to ``path``, else remove it."""
+    format from it); on success flush it and rename it to ``path``, else remove it.
+
+    ``path`` must be absent or a regular file (:func:`check_output_file`), checked before
+    anything is written."""
     path = Path(path)
+    check_output_file(path, replace_symlink=replace_symlink)
     fd, tmp = mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     try:
@@ -56,10 +164,50 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
         Path(tmp).unlink(missing_ok=True)
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
+def write_text_atomic(
+    path: str | os.PathLike, text: str, *, replace_symlink: bool = False
+) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically (a regular file; see :func:`atomic_path`)."""
+    with atomic_path(path, replace_symlink=replace_symlink) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (a regular file; see :func:`atomic_path`)."""
+    with atomic_path(path) as tmp, tmp.open("wb") as fh:
+        fh.write(data)
+
+
+def read_regular_file(path: str | os.PathLike, max_bytes: int, what: str = "file") -> bytes:
+    """The bytes of ``path``, which must be a regular file (a symbolic link to one is read)
+    of at most ``max_bytes`` bytes. Never blocks on a FIFO nor reads a device.
+
+    Raises :class:`~lossympc.errors.LossyMPCError` naming ``what`` and the path when it is
+    missing, not a regular file, or larger than ``max_bytes``."""
+    name = os.fspath(path)
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise LossyMPCError(f"{what} {name!r} not found; check the path") from None
+    except OSError as exc:
+        raise LossyMPCError(f"{what} {name!r} cannot be opened ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise LossyMPCError(
+                f"{what} {name!r} is {file_kind(st.st_mode)}, not a regular file; give a file"
+            )
+        if st.st_size > max_bytes:
+            raise LossyMPCError(
+                f"{what} {name!r} is {st.st_size} bytes, more than the limit of {max_bytes}"
+            )
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            data = fh.read(min(max_bytes, st.st_size) + 1)
+    finally:
+        os.close(fd)
+    if len(data) > st.st_size:
+        raise LossyMPCError(f"{what} {name!r} grew while it was read; try again")
+    return data
 
 
 def _json_default(obj: Any) -> Any:
@@ -69,7 +217,9 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+def write_json_atomic(
+    path: str | os.PathLike, obj: Any, *, replace_symlink: bool = False
+) -> None:
     """``obj`` as strict JSON (no NaN/inf; ValueError otherwise), written atomically."""
-    write_text_atomic(path, json.dumps(obj, indent=2, allow_nan=False, default=_json_default)
-                      + "\n")  # fmt: skip
+    text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default) + "\n"
+    write_text_atomic(path, text, replace_symlink=replace_symlink)

@@ -31,6 +31,11 @@ EXIT_USAGE = 2
 # --------------------------------------------------------------------------- helpers
 
 
+def _note(text: str) -> None:
+    """A note for the user (not an error) as one line on stderr."""
+    print(f"{PROG}: note: {text}", file=sys.stderr)
+
+
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip() or type(exc).__name__
     return "; ".join(line.strip() for line in text.splitlines() if line.strip())
@@ -248,6 +253,14 @@ def _simulate_quadrotor(args: argparse.Namespace) -> int:
             )
     if args.resume:
         raise LossyMPCError("--resume: quadrotor runs are not checkpointed; leave --resume out")
+    from lossympc.sim.campaign import MANIFEST_FILE, read_manifest
+
+    manifest = read_manifest(args.out) if args.out.is_dir() else None
+    if manifest is not None and not manifest.get("complete"):
+        raise LossyMPCError(
+            f"--out {args.out} holds an unfinished linear campaign ({MANIFEST_FILE}); finish "
+            "it with --resume or pick another --out"
+        )
     scenario = _load(args)
     episodes = args.episodes or 1
     seed = args.seed if args.seed is not None else int(scenario.seed)
@@ -293,6 +306,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             resume=args.resume,
             checkpoint=checkpoint,
+            log=_note,
         )
     except KeyboardInterrupt:
         hint = f"; finished chunks are saved in {out}, rerun with --resume" if checkpoint else ""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import pandas as pd
 import pytest
@@ -190,3 +191,47 @@ def test_sweep_without_any_design_still_plots_and_resume_reuses_the_episode_coun
     text, err = capsys.readouterr()
     assert code == 0, err
     assert "plot(s)" not in text and not list(out.glob("*.png"))
+
+
+def test_sweep_folder_integrity(tmp_path, capsys):
+    """sweep.json unreadable -> refused (never "absent"); --resume without it refused and
+    nothing deleted; a trace edited between runs -> --resume refused naming the file; a
+    running sweep's folder is locked."""
+    from lossympc._lock import folder_lock
+
+    trace = tmp_path / "tr.txt"
+    trace.write_text("1 1 0 1\n")
+    out = tmp_path / "sw"
+    args = ["sweep", "thesis-ch2", *_sets(*BASE), "--set",
+            f'network.sensor={{model="trace", file="{trace}"}}', "--grid",
+            "simulation.steps=5,6", "--episodes", "2", "--out", str(out), "--no-plots"]
+    code = main(args)
+    assert code == 0, capsys.readouterr().err
+    capsys.readouterr()
+    manifest = out / "sweep.json"
+    good = manifest.read_bytes()
+    point = out / "points" / "point-0001" / "summary.parquet"
+    kept = point.read_bytes()
+
+    manifest.write_text('{"format": "lossympc-sweep", "episo')
+    for extra in ([], ["--resume"]):
+        assert main([*args, *extra]) == 2
+        err = capsys.readouterr().err
+        assert "unreadable sweep manifest" in err and len(err.splitlines()) == 1, err
+        assert point.read_bytes() == kept
+    manifest.unlink()
+    assert main([*args, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "no sweep manifest" in err and "nothing was deleted" in err
+    assert point.read_bytes() == kept
+
+    manifest.write_bytes(good)
+    trace.write_text("1 0 1 1\n")
+    assert main([*args, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert f"input file {trace}" in err and "changed since the sweep started" in err, err
+
+    with folder_lock(out, "sweep.lock"):
+        assert main(args) == 2
+        err = capsys.readouterr().err
+    assert f"held by PID {os.getpid()}" in err and "another lossympc sweep" in err

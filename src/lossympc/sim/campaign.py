@@ -25,14 +25,25 @@ dataset and summary rows; the client writes them. A worker that dies is replaced
 nanny and the scheduler reruns its task elsewhere (``distributed.scheduler.allowed-failures``
 times, default 3).
 
+Ownership. A campaign holds an exclusive lock on its folder for the whole run
+(:func:`~lossympc._lock.folder_lock`, lock file ``campaign.lock`` holding its PID): a second
+campaign into the same folder is refused at once, naming the holder's PID; a lock left by a
+killed run is taken over (the kernel released it).
+
 Files (``out_dir`` with ``checkpoint=True``):
 
-- ``campaign.json``: the manifest (scenario dict, seed, N, C, the design's K and L), written
-  before any chunk; ``complete`` becomes true once the merged files are written;
+- ``campaign.json``: the manifest, written atomically *before* any work (design, cluster,
+  chunk): a random ``campaign_id``, the full resolved scenario dict, ``inputs`` (the SHA-256
+  of every input file: the scenario file and trace files), the lossympc version, seed, N, C;
+  the design's K and L (``gains``) are added once the design is done; ``complete`` becomes
+  true once the merged files are written;
 - ``chunks/chunk-000123.npz`` and ``chunks/chunk-000123.parquet``: each chunk's recorded
   arrays (those of :meth:`~lossympc.sim.linear.EpisodeRunner.run`, stacked, plus
   ``episode``) and summary rows, each written to a temporary file, flushed to disk and
-  renamed; the parquet file is written last and marks the chunk as done. (NumPy's ``.npz``
+  renamed; then ``chunks/chunk-000123.json``, the chunk's record: the campaign id, its
+  episodes and the SHA-256 of both files. Only a chunk whose record names this campaign and
+  whose files match the checksums counts as done, and the merged files are built from the
+  verified bytes. (NumPy's ``.npz``
   rather than NetCDF: writing or reading one small NetCDF file through h5netcdf costs
   0.3-1 s, more than the chunk's episodes; the merged ``episodes.nc`` is built from the
   arrays by :func:`~lossympc.sim.results.episodes_dataset`, exactly as a sequential run
@@ -41,14 +52,15 @@ Files (``out_dir`` with ``checkpoint=True``):
   atomic), ``risk.json`` when a channel is probabilistic
   (:func:`~lossympc.network.risk.campaign_risk`); then ``chunks/`` is removed.
 
-Resume (``resume=True``) after Ctrl-C, a killed client or killed workers: the manifest must
-match (same scenario dict, seed, N, C; else :class:`CampaignError` says what differs); a
-chunk counts as done only if both its files exist and its summary holds exactly its
-episodes, anything else (half-written temporaries, a lone ``.nc``) is deleted and rerun. So
-every episode is run and stored exactly once in the merged files, which are checked to hold
-episodes ``0 .. N-1``, each once, before they are written. Without ``resume`` a folder with
-an unfinished campaign is refused (nothing is deleted by accident); a finished one is
-replaced.
+Resume (``resume=True``) after Ctrl-C, a killed client or killed workers: there must be a
+valid manifest (else :class:`CampaignError`, and nothing is deleted); it must match (same
+scenario dict, seed, N, C, every input file's checksum; else the error says what differs or
+which file changed); a chunk counts as done only if it verifies (see above); anything else
+(half-written temporaries, a truncated or altered file, a chunk of another campaign) is
+deleted and rerun, and ``log`` says so. So every episode is run and stored exactly once in
+the merged files, which are checked to hold episodes ``0 .. N-1``, each once, before they
+are written. Without ``resume`` a folder with an unfinished campaign, or with chunk files
+but no manifest, is refused (nothing is deleted by accident); a finished one is replaced.
 """
 
 from __future__ import annotations
@@ -57,6 +69,8 @@ import contextlib
 import copy
 import dataclasses
 import datetime as _dt
+import hashlib
+import io
 import json
 import logging
 import math
@@ -77,13 +91,21 @@ import numpy as np
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from lossympc import __version__
-from lossympc._atomic_io import atomic_path, write_json_atomic
+from lossympc._atomic_io import (
+    check_output_dir,
+    ensure_dir,
+    read_regular_file,
+    write_bytes_atomic,
+    write_json_atomic,
+)
+from lossympc._lock import folder_lock
 from lossympc.errors import LossyMPCError
 from lossympc.network.risk import CHANNELS, campaign_risk, is_probabilistic, split_design_bounds
 
 __all__ = [
     "CHUNKS_DIR",
     "LARGE_CAMPAIGN",
+    "LOCK_FILE",
     "MANIFEST_FILE",
     "RISK_FILE",
     "CampaignError",
@@ -91,6 +113,7 @@ __all__ = [
     "ChunkDone",
     "Problem",
     "default_chunk",
+    "input_hashes",
     "load_problem",
     "local_cluster",
     "read_manifest",
@@ -98,12 +121,17 @@ __all__ = [
 ]
 
 MANIFEST_FILE = "campaign.json"
+LOCK_FILE = "campaign.lock"
 RISK_FILE = "risk.json"
 CHUNKS_DIR = "chunks"
 #: From this many episodes ``simulate`` runs a checkpointed campaign on all cores by default.
 LARGE_CAMPAIGN = 1000
 _MAX_DEFAULT_CHUNK = 250
 _FORMAT = "lossympc-campaign"
+_VERSION = 2
+_CHUNK_FORMAT = "lossympc-chunk"
+#: Largest manifest or chunk record read back (bytes).
+_MAX_RECORD = 64 << 20
 
 
 class CampaignError(LossyMPCError, ValueError):
@@ -121,21 +149,28 @@ class Problem:
     them), ``design_scenario`` the same with the design bounds ``tau``/``T`` of probabilistic
     channels put back (what :func:`~lossympc.control.design.design_from_scenario` reads),
     ``raw`` the scenario dict with those bounds (a campaign's identity, stored in its
-    manifest) and ``bounds`` the design ``(tau, T)`` of each channel (``None`` where the
-    channel has none).
+    manifest), ``bounds`` the design ``(tau, T)`` of each channel (``None`` where the
+    channel has none) and ``inputs`` the files the scenario was read from, by role
+    (``"scenario"``, ``"network.sensor.file"``, ...: absolute paths; their checksums go
+    into the manifest).
     """
 
     scenario: Any
     design_scenario: Any
     raw: dict[str, Any]
     bounds: dict[str, tuple[int, int] | None]
+    inputs: dict[str, str] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_scenario(
-        cls, scenario: Any, design_bounds: Mapping[str, tuple[int, int]] | None = None
+        cls,
+        scenario: Any,
+        design_bounds: Mapping[str, tuple[int, int]] | None = None,
+        inputs: Mapping[str, str] | None = None,
     ) -> Problem:
         """Wrap a loaded :class:`~lossympc.scenarios.Scenario`; ``design_bounds`` are explicit
-        ``(tau, T)`` of probabilistic channels (absent from the scenario's tables)."""
+        ``(tau, T)`` of probabilistic channels (absent from the scenario's tables),
+        ``inputs`` the input files by role (default: the scenario's trace files)."""
         from lossympc.network.risk import design_bounds_of
 
         extra = dict(design_bounds or {})
@@ -159,7 +194,8 @@ class Problem:
                     bounds[name] = design_bounds_of(getattr(scenario, name))
                 except LossyMPCError:
                     bounds[name] = None
-        return cls(scenario, design_sc, raw, bounds)
+        files = dict(inputs) if inputs is not None else _trace_inputs(scenario)
+        return cls(scenario, design_sc, raw, bounds, files)
 
     @property
     def probabilistic(self) -> bool:
@@ -181,9 +217,13 @@ def load_problem(name_or_path: str | os.PathLike, overrides: Sequence[str] = ())
     Channel tables are checked (e.g. trace files read) here, before any design.
     """
     from lossympc.network.channels import channel_from_spec
-    from lossympc.scenarios import load_scenario_data, parse_scenario
+    from lossympc.scenarios import builtin_names, load_scenario_data, parse_scenario
 
     data, source, base_dir = load_scenario_data(name_or_path, overrides)
+    inputs: dict[str, str] = {}
+    path = Path(os.fspath(name_or_path)).expanduser()
+    if os.fspath(name_or_path) not in builtin_names() and path.is_file():
+        inputs["scenario"] = str(path.resolve())
     kind = data.pop("kind", "linear")
     if kind != "linear":
         raise CampaignError(
@@ -194,7 +234,41 @@ def load_problem(name_or_path: str | os.PathLike, overrides: Sequence[str] = ())
     scenario = parse_scenario(stripped, source=source, base_dir=base_dir)
     for name in CHANNELS:
         channel_from_spec(getattr(scenario, name))
-    return Problem.from_scenario(scenario, bounds)
+    inputs.update(_trace_inputs(scenario))
+    return Problem.from_scenario(scenario, bounds, inputs)
+
+
+def _trace_inputs(scenario: Any) -> dict[str, str]:
+    """``{"network.<channel>.file": absolute path}`` of the scenario's trace files."""
+    from lossympc.network.channels import channel_from_spec
+
+    out = {}
+    for name in CHANNELS:
+        spec = getattr(scenario, name, None)
+        if spec is None:
+            continue
+        path = getattr(channel_from_spec(spec), "path", None)
+        if path:
+            out[f"network.{name}.file"] = str(Path(path).resolve())
+    return out
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def input_hashes(inputs: Mapping[str, str]) -> dict[str, dict[str, str]]:
+    """``{role: {"path": path, "sha256": hex}}`` of the input files (read now)."""
+    from lossympc.errors import LossyMPCError as _Err
+
+    out = {}
+    for role, path in sorted(inputs.items()):
+        try:
+            data = read_regular_file(path, 1 << 31, f"input file ({role})")
+        except _Err as exc:
+            raise CampaignError(str(exc)) from None
+        out[role] = {"path": path, "sha256": _sha256(data)}
+    return out
 
 
 # --------------------------------------------------------------------------- helpers
@@ -228,11 +302,11 @@ def _normal(obj: Any) -> Any:
 def read_manifest(out_dir: str | os.PathLike) -> dict[str, Any] | None:
     """The campaign manifest in ``out_dir``, or None if there is none."""
     path = Path(out_dir) / MANIFEST_FILE
-    if not path.is_file():
+    if not os.path.lexists(path):
         return None
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
+        data = json.loads(read_regular_file(path, _MAX_RECORD, "campaign manifest"))
+    except (OSError, ValueError, LossyMPCError) as exc:
         raise CampaignError(
             f"{path}: unreadable campaign manifest ({exc}); remove the folder or pick another "
             "--out"
@@ -268,8 +342,8 @@ def _scenario_diff(old: Any, new: Any) -> str:
     return shown + (f" (and {len(keys) - 3} more)" if len(keys) > 3 else "")
 
 
-_CHUNK_FILE = re.compile(r"chunk-\d{6}\.(npz|parquet)")
-_CHUNK_TMP = re.compile(r"\.chunk-\d{6}\.(npz|parquet)\..*\.tmp")
+_CHUNK_FILE = re.compile(r"chunk-\d{6}\.(npz|parquet|json)")
+_CHUNK_TMP = re.compile(r"\.chunk-\d{6}\.(npz|parquet|json)\..*\.tmp")
 
 
 def _clear_chunks(chunk_dir: Path) -> None:
@@ -418,7 +492,7 @@ def local_cluster(workers: int) -> Iterator[Any]:
 
 
 @contextlib.contextmanager
-def _connect(scheduler: str) -> Iterator[Any]:
+def _connect(scheduler: str, tls: Mapping[str, str] | None = None) -> Iterator[Any]:
     from distributed import Client
 
     try:
@@ -449,38 +523,85 @@ def _plan(workers: int | None, scheduler: str | None, client: Any, episodes: int
     return "inprocess" if workers == 1 else "local"
 
 
-def _load_chunk(folder: Path, j: int, start: int, stop: int) -> tuple[dict, Any]:
+def _verified_chunk(
+    folder: Path, j: int, start: int, stop: int, campaign_id: str
+) -> tuple[bytes, bytes] | str:
+    """The chunk's ``.npz`` and ``.parquet`` bytes if its record (``.json``) names this
+    campaign and these episodes and both files match their checksums; else why not."""
+    record_path = _chunk_path(folder, j, ".json")
+    npz, pq = _chunk_path(folder, j, ".npz"), _chunk_path(folder, j, ".parquet")
+    if not os.path.lexists(record_path):
+        present = [p.name for p in (npz, pq) if os.path.lexists(p)]
+        return f"has no checksum record (only {', '.join(present)}: interrupted while stored)"
+    try:
+        record = json.loads(read_regular_file(record_path, _MAX_RECORD, "chunk record"))
+    except (OSError, ValueError, LossyMPCError):
+        return "has an unreadable checksum record"
+    if not isinstance(record, dict) or record.get("format") != _CHUNK_FORMAT:
+        return "has an unreadable checksum record"
+    if record.get("campaign_id") != campaign_id:
+        return f"belongs to another campaign ({record.get('campaign_id')!r})"
+    if (record.get("chunk"), record.get("start"), record.get("stop")) != (j, start, stop):
+        return "records other episodes"
+    data = []
+    for path, key in ((npz, "npz_sha256"), (pq, "parquet_sha256")):
+        try:
+            blob = read_regular_file(path, 1 << 40, "chunk file")
+        except LossyMPCError:
+            return f"lacks {path.name}"
+        if _sha256(blob) != record.get(key):
+            return f"fails its checksum ({path.name} is truncated or altered)"
+        data.append(blob)
+    return data[0], data[1]
+
+
+def _parse_chunk(npz: bytes, pq: bytes) -> tuple[dict, Any]:
     import pandas as pd
 
-    npz = _chunk_path(folder, j, ".npz")
-    try:
-        with np.load(npz, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-        summary = pd.read_parquet(_chunk_path(folder, j, ".parquet"))
-    except (OSError, ValueError, KeyError) as exc:
+    with np.load(io.BytesIO(npz), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    return arrays, pd.read_parquet(io.BytesIO(pq))
+
+
+def _load_chunk(folder: Path, j: int, start: int, stop: int, campaign_id: str) -> tuple[dict, Any]:
+    """A stored chunk, verified again (the merged files are built from verified bytes)."""
+    got = _verified_chunk(folder, j, start, stop, campaign_id)
+    name = _chunk_path(folder, j, ".npz")
+    if isinstance(got, str):
         raise CampaignError(
-            f"{npz}: unreadable chunk ({exc}); delete it and its .parquet file and rerun with "
-            "--resume"
-        ) from None
-    if not np.array_equal(arrays.get("episode"), np.arange(start, stop)):
-        raise CampaignError(
-            f"{npz}: holds episodes other than {start}..{stop - 1}; delete it and its .parquet "
-            "file and rerun with --resume"
+            f"{name}: chunk {j} {got} (changed during the run?); rerun with --resume, which "
+            "runs it again"
         )
+    try:
+        arrays, summary = _parse_chunk(*got)
+    except (OSError, ValueError, KeyError) as exc:
+        raise CampaignError(f"{name}: unreadable chunk ({exc}); rerun with --resume") from None
+    for got_ep in (arrays.get("episode"), summary["episode"].to_numpy()):
+        if not np.array_equal(got_ep, np.arange(start, stop)):
+            raise CampaignError(
+                f"{name}: holds episodes other than {start}..{stop - 1}; rerun with --resume"
+            )
     return arrays, summary
 
 
-def _chunk_done(folder: Path, j: int, start: int, stop: int) -> bool:
-    import pandas as pd
-
-    npz, pq = _chunk_path(folder, j, ".npz"), _chunk_path(folder, j, ".parquet")
-    if not (npz.is_file() and pq.is_file()):
-        return False
-    try:
-        episodes = pd.read_parquet(pq, columns=["episode"])["episode"].to_numpy()
-    except (OSError, ValueError):
-        return False
-    return bool(np.array_equal(episodes, np.arange(start, stop)))
+def _store_chunk(
+    folder: Path, j: int, start: int, stop: int, result: tuple[Any, Any], campaign_id: str
+) -> None:
+    """Write the chunk's two files, then its record (campaign id, checksums): the record
+    written last marks the chunk as done."""
+    arrays, summary = result
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    npz = buf.getvalue()
+    buf = io.BytesIO()
+    summary.to_parquet(buf, engine="pyarrow", index=False)
+    pq = buf.getvalue()
+    write_bytes_atomic(_chunk_path(folder, j, ".npz"), npz)
+    write_bytes_atomic(_chunk_path(folder, j, ".parquet"), pq)
+    write_json_atomic(_chunk_path(folder, j, ".json"), {
+        "format": _CHUNK_FORMAT, "campaign_id": campaign_id, "chunk": j, "start": start,
+        "stop": stop, "npz_sha256": _sha256(npz), "parquet_sha256": _sha256(pq),
+    })  # fmt: skip
 
 
 def _merge(
@@ -527,6 +648,32 @@ def _check_manifest(
         )
 
 
+def check_inputs(recorded: Any, now: Mapping[str, dict[str, str]], what: str = "campaign") -> None:
+    """Raise :class:`CampaignError` naming the first input file whose checksum differs from
+    the one ``recorded`` in a manifest (or that was added or removed)."""
+    if not isinstance(recorded, dict):
+        raise CampaignError(f"--resume: the {what}'s manifest records no input checksums")
+    for role in sorted(set(recorded) | set(now)):
+        old, new = recorded.get(role), now.get(role)
+        if old is None or new is None:
+            path = (new or old or {}).get("path", role)
+            raise CampaignError(
+                f"--resume: input file {path} ({role}) was {'added' if old is None else 'removed'}"
+                f" since the {what} started; rerun with the original inputs or use another --out"
+            )
+        if not isinstance(old, dict) or old.get("sha256") != new["sha256"]:
+            raise CampaignError(
+                f"--resume: input file {new['path']} ({role}) changed since the {what} started "
+                f"(sha256 {str(old.get('sha256') if isinstance(old, dict) else old)[:12]}... "
+                f"now {new['sha256'][:12]}...); restore it, or start a new {what} in another "
+                "--out"
+            )
+
+
+def _has_chunk_files(chunk_dir: Path) -> bool:
+    return chunk_dir.is_dir() and any(_CHUNK_FILE.fullmatch(f.name) for f in chunk_dir.iterdir())
+
+
 def run_campaign(
     problem: Problem,
     design: Any = None,
@@ -544,40 +691,121 @@ def run_campaign(
     on_chunk: Callable[[ChunkDone], None] | None = None,
     controller_factory: Callable[[Any, Any], Any] | None = None,
     check_x0: bool = True,
+    force: bool = False,
+    log: Callable[[str], None] | None = None,
+    tls: Mapping[str, str] | None = None,
 ) -> CampaignResult:
     """Run (or finish) a campaign of ``episodes`` episodes; see the module docstring.
 
-    ``design`` defaults to ``problem.design()``, run after the manifest checks.
+    ``design`` defaults to ``problem.design()``, run after the manifest is written.
     ``episodes`` (default 1), ``seed`` (default ``simulation.seed``, else 0) and ``chunk``
     (default :func:`default_chunk`) default, with ``resume``, to the manifest's.
     ``checkpoint=False`` keeps chunks in memory and writes only the merged files (when
     ``out_dir`` is given); it cannot be resumed. ``progress``: a tqdm bar on stderr (None:
     only when stderr is a terminal). ``on_chunk`` is called in this process after each chunk
     is stored. With ``check_x0`` an infeasible first OCP raises
-    :class:`~lossympc.sim.linear.SimulationError` before any episode runs.
+    :class:`~lossympc.sim.linear.SimulationError` before any episode runs. ``force``
+    accepts an ``out_dir`` that is a symbolic link to a folder. ``log(text)`` receives notes
+    (a damaged chunk run again, a stale lock taken over; default: the ``lossympc.campaign``
+    logger). ``tls``: ``{"ca": ..., "cert": ..., "key": ...}`` file paths for a
+    ``tls://`` ``scheduler``.
     """
-    from lossympc.sim.linear import EpisodeRunner, check_initial_feasibility
-    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE, write_results
-
+    if log is None:
+        log = logging.getLogger("lossympc.campaign").warning
     folder = None if out_dir is None else Path(out_dir)
     if folder is None and checkpoint:
         raise CampaignError("a checkpointed campaign needs out_dir (--out DIR)")
-    if folder is not None:
-        if folder.exists() and not folder.is_dir():
-            raise CampaignError(f"--out {folder}: is a file; give a folder for the results")
-        if not folder.parent.is_dir():
-            raise CampaignError(
-                f"--out {folder}: folder '{folder.parent}' does not exist; create it first"
-            )
     if workers is not None:
         workers = _int_arg(workers, "--workers", 1)
     if sum(x is not None for x in (workers, scheduler, client)) > 1:
         raise CampaignError("give at most one of --workers, --scheduler (or a client)")
+    for value, name, minimum in ((episodes, "--episodes", 1), (seed, "--seed", 0),
+                                 (chunk, "--chunk", 1)):  # fmt: skip
+        if value is not None:
+            _int_arg(value, name, minimum)
+    if resume and not checkpoint:
+        raise CampaignError("--resume needs a checkpointed campaign")
+    kwargs = dict(
+        chunk=chunk, workers=workers, scheduler=scheduler, client=client, resume=resume,
+        checkpoint=checkpoint, progress=progress, on_chunk=on_chunk,
+        controller_factory=controller_factory, check_x0=check_x0, log=log, tls=tls,
+    )
+    if folder is None:
+        return _run_campaign(problem, design, None, episodes, seed, **kwargs)
+    check_output_dir(folder, "--out", follow_symlink=force)
+    if resume and not folder.is_dir():
+        raise CampaignError(
+            f"--resume: {folder} does not exist, so there is no campaign to resume; run "
+            "without --resume to start one"
+        )
+    created = not folder.exists()
+    if force:
+        folder.mkdir(exist_ok=True)
+    else:
+        ensure_dir(folder, "--out")
+    try:
+        with folder_lock(folder, LOCK_FILE, "campaign") as lock:
+            if lock.stale_pid is not None:
+                log(f"{folder}: took over the lock of PID {lock.stale_pid}, which has exited")
+            return _run_campaign(problem, design, folder, episodes, seed, **kwargs)
+    finally:
+        if created:  # a refused campaign leaves no empty folder behind
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+
+
+def _run_campaign(
+    problem: Problem,
+    design: Any,
+    folder: Path | None,
+    episodes: int | None,
+    seed: int | None,
+    *,
+    chunk: int | None,
+    workers: int | None,
+    scheduler: str | None,
+    client: Any,
+    resume: bool,
+    checkpoint: bool,
+    progress: bool | None,
+    on_chunk: Callable[[ChunkDone], None] | None,
+    controller_factory: Callable[[Any, Any], Any] | None,
+    check_x0: bool,
+    log: Callable[[str], None],
+    tls: Mapping[str, str] | None,
+) -> CampaignResult:
+    """:func:`run_campaign` once the folder (if any) is locked."""
+    from lossympc.sim.linear import EpisodeRunner, check_initial_feasibility
+    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE, write_results
+
     manifest = read_manifest(folder) if folder is not None else None
-    if manifest is not None and not manifest.get("complete") and not resume:
+    chunk_dir = None if folder is None else folder / CHUNKS_DIR
+    if resume:
+        assert folder is not None
+        if manifest is None:
+            raise CampaignError(
+                f"--resume: {folder} holds no campaign manifest ({MANIFEST_FILE}), so there is "
+                "nothing to resume; nothing was deleted. Run without --resume in another --out "
+                "(or move the folder's files away) to start a campaign"
+            )
+        if manifest.get("version") != _VERSION or not isinstance(
+            manifest.get("campaign_id"), str
+        ):
+            raise CampaignError(
+                f"--resume: {folder / MANIFEST_FILE} was written by another lossympc version "
+                f"(format version {manifest.get('version')}, this one writes {_VERSION}) and "
+                "its chunks cannot be verified; finish it with that version or use another --out"
+            )
+    elif manifest is not None and not manifest.get("complete"):
         raise CampaignError(
             f"--out {folder} holds an unfinished campaign ({MANIFEST_FILE}); add --resume to "
             "finish it, or use another --out"
+        )
+    elif manifest is None and chunk_dir is not None and _has_chunk_files(chunk_dir):
+        raise CampaignError(
+            f"--out {folder}: {CHUNKS_DIR}/ holds chunk files but there is no {MANIFEST_FILE} "
+            "(deleted?), so they cannot be verified; nothing was deleted: move them away or "
+            "use another --out"
         )
     if resume and manifest is not None:
         episodes = manifest["episodes"] if episodes is None else episodes
@@ -589,10 +817,10 @@ def run_campaign(
     seed = _int_arg(seed, "--seed", 0)
     chunk = _int_arg(default_chunk(episodes) if chunk is None else chunk, "--chunk", 1)
     raw = _normal(problem.raw)
+    inputs = input_hashes(problem.inputs) if checkpoint else {}
     if resume and manifest is not None:
         _check_manifest(manifest, raw, seed, episodes, chunk)
-        if not checkpoint:
-            raise CampaignError("--resume needs a checkpointed campaign")
+        check_inputs(manifest.get("inputs"), inputs)
         if manifest.get("complete"):
             assert folder is not None
             return _finished(problem, design, folder, manifest)
@@ -600,65 +828,77 @@ def run_campaign(
     scenario = problem.scenario
     n_chunks = math.ceil(episodes / chunk)
     ranges = [(j, j * chunk, min((j + 1) * chunk, episodes)) for j in range(n_chunks)]
-    chunk_dir = None if folder is None else folder / CHUNKS_DIR
-    resuming = resume and manifest is not None
     done: dict[int, tuple[Any, Any] | None] = {}
-    if checkpoint and resuming:
-        assert chunk_dir is not None
-        done = _scan_chunks(chunk_dir, ranges)
+    fresh = checkpoint and not resume
+    if checkpoint:
+        assert folder is not None and chunk_dir is not None
+        if fresh:  # a new campaign: no stale chunks or results; the manifest before any work
+            _clear_chunks(chunk_dir)
+            for name in (EPISODES_FILE, SUMMARY_FILE, RISK_FILE):
+                (folder / name).unlink(missing_ok=True)
+            manifest = {
+                "format": _FORMAT,
+                "version": _VERSION,
+                "campaign_id": uuid.uuid4().hex,
+                "lossympc": __version__,
+                "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                "pid": os.getpid(),
+                "scenario_name": str(scenario.name),
+                "source": str(scenario.source),
+                "scenario": raw,
+                "inputs": inputs,
+                "seed": seed,
+                "episodes": episodes,
+                "chunk": chunk,
+                "chunks": n_chunks,
+                "gains": None,
+                "design_bounds": _normal(problem.bounds),
+                "stream_rule": "np.random.SeedSequence([seed, episode]).spawn(4)",
+                "complete": False,
+            }
+            write_json_atomic(folder / MANIFEST_FILE, manifest)
+        else:
+            assert manifest is not None
+            done, notes = _scan_chunks(chunk_dir, ranges, manifest["campaign_id"])
+            for note in notes:
+                log(note)
+    assert manifest is not None or not checkpoint
+    campaign_id = manifest["campaign_id"] if manifest is not None and checkpoint else ""
     reused = len(done)
     todo = [r for r in ranges if r[0] not in done]
     plan = _plan(workers, scheduler, client, episodes) if todo else "inprocess"
 
     with contextlib.ExitStack() as stack:
         # the cluster starts (and its workers import) while the design runs here
-        dask_client, where = _open(stack, plan, workers, scheduler, client)
-        if design is None:
-            design = problem.design()
+        dask_client, where = _open(stack, plan, workers, scheduler, client, tls)
+        try:
+            if design is None:
+                design = problem.design()
+            if check_x0:
+                check_initial_feasibility(EpisodeRunner(scenario, design, controller_factory))
+        except (LossyMPCError, ValueError, np.linalg.LinAlgError):
+            if fresh and folder is not None:  # nothing ran: leave no unfinished campaign
+                (folder / MANIFEST_FILE).unlink(missing_ok=True)
+                with contextlib.suppress(OSError):
+                    chunk_dir.rmdir()  # type: ignore[union-attr]
+            raise
         gains = _normal({"K": design.K, "L": design.L})
-        if resuming and manifest is not None and manifest.get("gains") != gains:
-            raise CampaignError(
-                f"--resume: the design's gains {gains} differ from the campaign's "
-                f"{manifest.get('gains')} (was lossympc changed?); use another --out"
-            )
-        if check_x0:
-            check_initial_feasibility(EpisodeRunner(scenario, design, controller_factory))
         if checkpoint:
-            assert folder is not None and chunk_dir is not None
-            folder.mkdir(exist_ok=True)
-            if not resuming:  # a fresh campaign: no stale chunks or results
-                _clear_chunks(chunk_dir)
-                for name in (EPISODES_FILE, SUMMARY_FILE, RISK_FILE):
-                    (folder / name).unlink(missing_ok=True)
-                manifest = {
-                    "format": _FORMAT,
-                    "version": 1,
-                    "lossympc": __version__,
-                    "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-                    "scenario_name": str(scenario.name),
-                    "source": str(scenario.source),
-                    "scenario": raw,
-                    "seed": seed,
-                    "episodes": episodes,
-                    "chunk": chunk,
-                    "chunks": n_chunks,
-                    "scheme": str(design.scheme),
-                    "gains": gains,
-                    "design_bounds": _normal(problem.bounds),
-                    "stream_rule": "np.random.SeedSequence([seed, episode]).spawn(4)",
-                    "complete": False,
-                }
+            assert folder is not None and chunk_dir is not None and manifest is not None
+            if manifest.get("gains") is None:
+                manifest = {**manifest, "gains": gains, "scheme": str(design.scheme)}
                 write_json_atomic(folder / MANIFEST_FILE, manifest)
-            chunk_dir.mkdir(exist_ok=True)
+            elif manifest["gains"] != gains:
+                raise CampaignError(
+                    f"--resume: the design's gains {gains} differ from the campaign's "
+                    f"{manifest.get('gains')} (was lossympc changed?); use another --out"
+                )
+            ensure_dir(chunk_dir, "chunk folder")
 
         def store(j: int, start: int, stop: int, result: tuple[Any, Any]) -> None:
             if checkpoint:
                 assert chunk_dir is not None
-                arrays, sm_c = result
-                with atomic_path(_chunk_path(chunk_dir, j, ".npz")) as tmp, tmp.open("wb") as fh:
-                    np.savez(fh, **arrays)
-                with atomic_path(_chunk_path(chunk_dir, j, ".parquet")) as tmp:
-                    sm_c.to_parquet(tmp, engine="pyarrow", index=False)
+                _store_chunk(chunk_dir, j, start, stop, result, campaign_id)
                 done[j] = None
             else:
                 done[j] = result
@@ -683,7 +923,7 @@ def run_campaign(
 
     if checkpoint:
         assert chunk_dir is not None
-        parts = [_load_chunk(chunk_dir, j, a, b) for j, a, b in ranges]
+        parts = [_load_chunk(chunk_dir, j, a, b, campaign_id) for j, a, b in ranges]
     else:
         parts = [done[j] for j, _, _ in ranges]  # type: ignore[misc]
     ds, summary = _merge(parts, episodes, scenario, design, seed)
@@ -693,6 +933,8 @@ def run_campaign(
         sensor_design_bounds=_bounds_attr(problem.bounds.get("sensor")),
         actuator_design_bounds=_bounds_attr(problem.bounds.get("actuator")),
     )
+    if campaign_id:
+        ds.attrs["campaign_id"] = campaign_id
     risk = campaign_risk(ds, summary, problem.bounds)
     if folder is not None:
         write_results(folder, ds, summary)
@@ -714,22 +956,30 @@ def run_campaign(
 
 
 def _scan_chunks(
-    chunk_dir: Path, ranges: Sequence[tuple[int, int, int]]
-) -> dict[int, tuple[Any, Any] | None]:
-    """The chunks already done (value None: on disk); deletes temporaries and half chunks."""
+    chunk_dir: Path, ranges: Sequence[tuple[int, int, int]], campaign_id: str
+) -> tuple[dict[int, tuple[Any, Any] | None], list[str]]:
+    """The chunks already done and verified (value None: on disk), and a note for each chunk
+    found damaged, incomplete or foreign (its files are deleted: it runs again)."""
     done: dict[int, tuple[Any, Any] | None] = {}
+    notes: list[str] = []
     if not chunk_dir.is_dir():
-        return done
+        return done, notes
+    ensure_dir(chunk_dir, "chunk folder")
     for stray in chunk_dir.iterdir():
         if _CHUNK_TMP.fullmatch(stray.name):
             stray.unlink(missing_ok=True)
     for j, start, stop in ranges:
-        if _chunk_done(chunk_dir, j, start, stop):
-            done[j] = None
+        files = [_chunk_path(chunk_dir, j, s) for s in (".npz", ".parquet", ".json")]
+        if not any(os.path.lexists(f) for f in files):
+            continue
+        got = _verified_chunk(chunk_dir, j, start, stop, campaign_id)
+        if isinstance(got, str):
+            notes.append(f"chunk {j} (episodes {start}..{stop - 1}) {got}; running it again")
+            for f in files:
+                f.unlink(missing_ok=True)
         else:
-            for suffix in (".npz", ".parquet"):
-                _chunk_path(chunk_dir, j, suffix).unlink(missing_ok=True)
-    return done
+            done[j] = None
+    return done, notes
 
 
 def _warm_up() -> None:
@@ -745,15 +995,18 @@ def _open(
     workers: int | None,
     scheduler: str | None,
     client: Any,
+    tls: Mapping[str, str] | None = None,
 ) -> tuple[Any, str]:
-    """``(client or None, where)`` for ``plan``; clusters/connections close with ``stack``."""
+    """``(client or None, where)`` for ``plan``; clusters/connections close with ``stack``;
+    ``tls``: certificate files for a ``tls://`` scheduler (see :func:`connect`)."""
     if plan == "inprocess":
         return None, "in this process"
     if plan == "client":
         c, where = client, "on the given Dask client"
     elif plan == "scheduler":
         assert scheduler is not None
-        c, where = stack.enter_context(_connect(scheduler)), f"on the Dask scheduler {scheduler}"
+        c = stack.enter_context(_connect(scheduler, tls))
+        where = f"on the Dask scheduler {scheduler}"
     else:
         w = workers if workers is not None else _cpus()
         c, where = stack.enter_context(local_cluster(w)), f"on a LocalCluster of {w} workers"

@@ -16,7 +16,14 @@ Output in ``DIR``:
 - ``sweep_<metric>.png``: each metric against each swept key, one line per combination of
   the other keys' values; a point that did not run is a red ``x`` at the bottom of the axes
   with the annotation "no design" (or "x0 infeasible");
-- ``sweep.json``: the sweep's manifest (scenario, grids, N, seed) for ``--resume``.
+- ``sweep.json``: the sweep's manifest (a sweep id, scenario, grids, N, seed, the SHA-256 of
+  every input file), written before any point runs, for ``--resume``;
+- ``sweep.lock`` while the sweep runs: the folder is owned by one sweep (a second one is
+  refused naming the holder's PID; see :mod:`lossympc._lock`).
+
+``--resume`` needs a readable ``sweep.json`` (absent or unreadable: refused, nothing deleted),
+the same arguments and unchanged input files; each point's campaign then resumes (and
+verifies its chunks) if it had started, else starts.
 
 A point whose design does not exist (DesignError, NoInvariantSetError) or whose first OCP is
 infeasible is a recorded row, not an exception. A grid value that makes the scenario
@@ -36,6 +43,7 @@ import itertools
 import json
 import math
 import os
+import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,13 +51,24 @@ from typing import Any
 
 import numpy as np
 
-from lossympc._atomic_io import atomic_path, write_json_atomic
+from lossympc._atomic_io import (
+    atomic_path,
+    check_output_dir,
+    ensure_dir,
+    read_regular_file,
+    write_json_atomic,
+)
+from lossympc._lock import folder_lock
 from lossympc.errors import LossyMPCError
 from lossympc.sim.campaign import (
+    MANIFEST_FILE,
+    CampaignError,
     Problem,
     _normal,
     _open,
     _plan,
+    check_inputs,
+    input_hashes,
     load_problem,
     run_campaign,
 )
@@ -68,6 +87,7 @@ __all__ = [
 
 SWEEP_FILE = "sweep.parquet"
 _MANIFEST = "sweep.json"
+LOCK_FILE = "sweep.lock"
 _FORMAT = "lossympc-sweep"
 #: Metrics plotted by default (those present and not all-NaN).
 PLOT_METRICS = (
@@ -350,12 +370,14 @@ def _one_line(exc: BaseException) -> str:
 
 
 @contextlib.contextmanager
-def _client(workers: int | None, scheduler: str | None, episodes: int) -> Iterator[Any]:
+def _client(
+    workers: int | None, scheduler: str | None, episodes: int, tls: Mapping[str, str] | None
+) -> Iterator[Any]:
     """One Dask client for the whole sweep (None: run in this process), planned and opened
     as a campaign of ``episodes`` episodes would be."""
     with contextlib.ExitStack() as stack:
         client, _ = _open(stack, _plan(workers, scheduler, None, episodes), workers, scheduler,
-                          None)  # fmt: skip
+                          None, tls)  # fmt: skip
         yield client
 
 
@@ -374,26 +396,78 @@ def run_sweep(
     progress: bool | None = None,
     plot: bool = True,
     log: Any = None,
+    force: bool = False,
+    tls: Mapping[str, str] | None = None,
 ) -> Any:
     """Run the sweep (see the module docstring); return the ``sweep.parquet`` table.
 
     ``overrides`` (``--set``) apply to every point before the grid values. ``log(text)`` is
-    called with one line per point. Raises :class:`SweepError` / ScenarioError for user
-    errors (bad grid, invalid scenario at a point, resume mismatch).
+    called with one line per point (and notes). ``force`` accepts an ``out_dir`` that is a
+    symbolic link to a folder; ``tls`` as in :func:`~lossympc.sim.campaign.run_campaign`.
+    Raises :class:`SweepError` / ScenarioError for user errors (bad grid, invalid scenario at
+    a point, resume mismatch, folder in use).
     """
+    folder = Path(out_dir)
+    check_output_dir(folder, "--out", follow_symlink=force)
+    if resume and not folder.is_dir():
+        raise SweepError(
+            f"--resume: {folder} does not exist, so there is no sweep to resume; run without "
+            "--resume to start one"
+        )
+    created = not folder.exists()
+    if force:
+        folder.mkdir(exist_ok=True)
+    else:
+        ensure_dir(folder, "--out")
+    try:
+        with folder_lock(folder, LOCK_FILE, "sweep"):
+            return _run_sweep(
+                scenario, grids, episodes, folder, overrides=overrides, seed=seed,
+                workers=workers, scheduler=scheduler, chunk=chunk, resume=resume,
+                progress=progress, plot=plot, log=log, tls=tls,
+            )
+    finally:
+        if created:
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+
+
+def _run_sweep(
+    scenario: str | os.PathLike,
+    grids: Sequence[str],
+    episodes: int | None,
+    folder: Path,
+    *,
+    overrides: Sequence[str],
+    seed: int | None,
+    workers: int | None,
+    scheduler: str | None,
+    chunk: int | None,
+    resume: bool,
+    progress: bool | None,
+    plot: bool,
+    log: Any,
+    tls: Mapping[str, str] | None,
+) -> Any:
+    """:func:`run_sweep` once the folder is locked."""
     import pandas as pd
 
     from lossympc.scenarios import load_scenario, load_scenario_data
     from lossympc.scenarios.quadrotor import is_quadrotor
     from lossympc.sim.linear import EpisodeRunner, SimulationError, check_initial_feasibility
 
-    folder = Path(out_dir)
-    if folder.exists() and not folder.is_dir():
-        raise SweepError(f"--out {folder}: is a file; give a folder for the sweep")
-    if not folder.parent.is_dir():
-        raise SweepError(f"--out {folder}: folder '{folder.parent}' does not exist; create it")
     mpath = folder / _MANIFEST
     old = _read_sweep_manifest(mpath)
+    if resume and old is None:
+        raise SweepError(
+            f"--resume: {folder} holds no sweep manifest ({_MANIFEST}), so there is nothing to "
+            "resume; nothing was deleted. Run without --resume (in another --out) to start one"
+        )
+    if resume and (old.get("version") != 2 or not isinstance(old.get("sweep_id"), str)):
+        raise SweepError(
+            f"--resume: {mpath} was written by another lossympc version (format version "
+            f"{old.get('version')}); finish it with that version or pick another --out"
+        )
     if episodes is None:
         episodes = int(old["episodes"]) if resume and old is not None else 1
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
@@ -411,10 +485,17 @@ def run_sweep(
         problems = [load_problem(scenario, [*overrides, *p.overrides]) for p in points]
     # the base (before the grid values) need not be a valid scenario: only compared on resume
     base = _normal(base_data)
+    files: dict[str, str] = {}
+    for point, problem in zip(points, problems, strict=True):
+        for role, path in getattr(problem, "inputs", {}).items():
+            files[role if role == "scenario" else f"point-{point.index:04d}.{role}"] = path
+    inputs = input_hashes(files)
 
     manifest = {
         "format": _FORMAT,
-        "version": 1,
+        "version": 2,
+        "sweep_id": old["sweep_id"] if resume and old is not None else uuid.uuid4().hex,
+        "inputs": inputs,
         "scenario": os.fspath(scenario),
         "overrides": list(overrides),
         "grids": list(grids),
@@ -437,15 +518,18 @@ def run_sweep(
                 f"--resume: this sweep was started with different {', '.join(diff)}; rerun "
                 "with the original arguments or use another --out"
             )
+        try:
+            check_inputs(old.get("inputs"), inputs, "sweep")
+        except CampaignError as exc:
+            raise SweepError(str(exc)) from None
     designs: dict[str, tuple[Any, str | None]] = {}
     rows = []
     # connect (or start the cluster) before writing anything: a failure leaves no trace
-    with _client(workers, scheduler, episodes * len(points)) as client:
-        folder.mkdir(exist_ok=True)
+    with _client(workers, scheduler, episodes * len(points), tls) as client:
         if not resume and old is not None:  # a finished earlier sweep here: replace it
             _clear_previous(folder)
-        (folder / "points").mkdir(exist_ok=True)
         write_json_atomic(mpath, manifest)
+        ensure_dir(folder / "points", "sweep points folder")
         for point, problem in zip(points, problems, strict=True):
             if quad:
                 rows.append(_quadrotor_point(point, problem, keys, folder, episodes, seed,
@@ -476,8 +560,9 @@ def run_sweep(
                 continue
             result = run_campaign(
                 problem, design, pdir, episodes, seed, chunk=chunk, client=client,
-                workers=1 if client is None else None, resume=resume, progress=progress,
-                check_x0=False,
+                workers=1 if client is None else None,
+                resume=resume and (pdir / MANIFEST_FILE).is_file(), progress=progress,
+                check_x0=False, log=log,
             )
             row.update(status="ok", design_exists=True, reason=None)
             row["dir"] = str(pdir.relative_to(folder))
@@ -506,13 +591,20 @@ def run_sweep(
 
 
 def _read_sweep_manifest(path: Path) -> dict[str, Any] | None:
-    if not path.is_file():
+    """The sweep manifest, None if there is none; an unreadable one is an error (never
+    "absent": that would let a sweep reuse stale points under other labels)."""
+    if not os.path.lexists(path):
         return None
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) and data.get("format") == _FORMAT else None
+        data = json.loads(read_regular_file(path, 64 << 20, "sweep manifest"))
+    except (OSError, ValueError, LossyMPCError) as exc:
+        raise SweepError(
+            f"{path}: unreadable sweep manifest ({exc}); nothing was deleted: remove the "
+            "folder or pick another --out"
+        ) from None
+    if not isinstance(data, dict) or data.get("format") != _FORMAT:
+        raise SweepError(f"{path}: not a lossympc sweep manifest; pick another --out")
+    return data
 
 
 def _clear_previous(folder: Path) -> None:
