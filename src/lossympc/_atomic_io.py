@@ -112,9 +112,8 @@ def check_output_dir(
             f"{option} {path}: is a symbolic link; lossympc does not write through links: "
             "add --force to write into the folder it points to, or pick another path"
         )
-    raise OutputPathError(
-        f"{option} {path}: is {file_kind(st.st_mode)}; give a folder for the results"
-    )
+    kind = "a file" if stat.S_ISREG(st.st_mode) else file_kind(st.st_mode)
+    raise OutputPathError(f"{option} {path}: is {kind}; give a folder for the results")
 
 
 def ensure_dir(path: str | os.PathLike, option: str = "output folder") -> Path:
@@ -178,35 +177,44 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
         fh.write(data)
 
 
+class InputFileError(LossyMPCError, ValueError):
+    """An input file that is missing, not a regular file, or too large."""
+
+
 def read_regular_file(path: str | os.PathLike, max_bytes: int, what: str = "file") -> bytes:
     """The bytes of ``path``, which must be a regular file (a symbolic link to one is read)
     of at most ``max_bytes`` bytes. Never blocks on a FIFO nor reads a device.
 
-    Raises :class:`~lossympc.errors.LossyMPCError` naming ``what`` and the path when it is
-    missing, not a regular file, or larger than ``max_bytes``."""
+    Raises :class:`InputFileError` naming ``what`` and the path when it is missing, not a
+    regular file, or larger than ``max_bytes``."""
     name = os.fspath(path)
-    try:
-        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-    except FileNotFoundError:
-        raise LossyMPCError(f"{what} {name!r} not found; check the path") from None
-    except OSError as exc:
-        raise LossyMPCError(f"{what} {name!r} cannot be opened ({exc.strerror})") from None
-    try:
-        st = os.fstat(fd)
+
+    def check(st: os.stat_result) -> None:
         if not stat.S_ISREG(st.st_mode):
-            raise LossyMPCError(
+            raise InputFileError(
                 f"{what} {name!r} is {file_kind(st.st_mode)}, not a regular file; give a file"
             )
         if st.st_size > max_bytes:
-            raise LossyMPCError(
+            raise InputFileError(
                 f"{what} {name!r} is {st.st_size} bytes, more than the limit of {max_bytes}"
             )
+
+    try:
+        check(os.stat(name))
+        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise InputFileError(f"{what} {name!r} not found; check the path") from None
+    except OSError as exc:
+        raise InputFileError(f"{what} {name!r} cannot be opened ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        check(st)  # the file opened is the file checked
         with os.fdopen(os.dup(fd), "rb") as fh:
             data = fh.read(min(max_bytes, st.st_size) + 1)
     finally:
         os.close(fd)
     if len(data) > st.st_size:
-        raise LossyMPCError(f"{what} {name!r} grew while it was read; try again")
+        raise InputFileError(f"{what} {name!r} grew while it was read; try again")
     return data
 
 

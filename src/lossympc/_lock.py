@@ -67,7 +67,7 @@ def folder_lock(folder: str | os.PathLike, name: str, what: str = "run") -> Iter
     :class:`FolderLockedError` (holder's PID in the message) when another process holds it.
     """
     path = Path(folder) / name
-    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
+    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK
     while True:
         try:
             fd = os.open(path, flags, 0o644)

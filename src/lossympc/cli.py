@@ -21,6 +21,8 @@ from typing import Any
 
 from lossympc import __version__
 from lossympc._atomic_io import atomic_path, write_text_atomic  # noqa: F401 (public here)
+from lossympc._atomic_io import check_output_dir as check_output_dir
+from lossympc._atomic_io import check_output_file as check_output_file
 from lossympc._atomic_io import write_json_atomic as _write_json_atomic
 from lossympc.errors import LossyMPCError
 
@@ -41,26 +43,51 @@ def _one_line(exc: BaseException) -> str:
     return "; ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
-def _check_output_path(path: Path, option: str) -> None:
-    """Fail early (before long computations) when ``path`` cannot be written."""
-    if path.is_dir():
+def _check_output_path(path: Path, option: str, force: bool = False) -> None:
+    """Fail early (before long computations) when ``path`` cannot be written: it must be
+    absent or a regular file (a symbolic link only with ``--force``, which replaces the link
+    itself), in an existing folder."""
+    if path.is_dir() and not path.is_symlink():
         raise LossyMPCError(f"{option} {path}: is a folder; give a file name, e.g. {path}/out.json")
+    check_output_file(path, option, replace_symlink=force)
     parent = path.parent
     if not parent.is_dir():
         raise LossyMPCError(f"{option} {path}: folder '{parent}' does not exist; create it first")
 
 
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
-    """Serialize ``obj`` as strict JSON (no NaN/inf) and write it atomically."""
+def _check_plot_format(path: Path, option: str = "--plot") -> None:
+    """The plot's file name must end in a format matplotlib writes (checked before work)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in formats:
+        raise LossyMPCError(
+            f"{option} {path}: unknown image format {path.suffix or '(no suffix)'!r}; end the "
+            f"name in one of {', '.join('.' + f for f in sorted(formats))}"
+        )
+
+
+def _add_force(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="accept an --out that is a symbolic link (a file link is replaced by the result, "
+        "a folder link is written into); device nodes, FIFOs and sockets are always refused",
+    )
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any, force: bool = False) -> None:
+    """Serialize ``obj`` as strict JSON (no NaN/inf) and write it atomically (``force``:
+    replace a symbolic link at ``path`` rather than refuse)."""
     try:
-        _write_json_atomic(path, obj)
+        _write_json_atomic(path, obj, replace_symlink=force)
     except ValueError as exc:  # NaN or inf
         raise LossyMPCError(f"cannot write {os.fspath(path)}: {exc} (NaN or inf)") from None
 
 
-def _save_atomic(path: Path, save: Callable[[Path], Any]) -> None:
+def _save_atomic(path: Path, save: Callable[[Path], Any], force: bool = False) -> None:
     """Call ``save(tmp)`` on a temporary path with the same suffix, then move it to ``path``."""
-    with atomic_path(path, suffix=path.suffix) as tmp:
+    with atomic_path(path, suffix=path.suffix, replace_symlink=force) as tmp:
         save(tmp)
 
 
@@ -107,6 +134,7 @@ def _add_sets(sub: argparse._SubParsersAction) -> None:
     _add_scenario_args(p)
     p.add_argument("--out", required=True, type=Path, metavar="FILE.json", help="sets JSON file")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="also plot the sets")
+    _add_force(p)
     p.set_defaults(func=_cmd_sets)
 
 
@@ -124,9 +152,10 @@ def _import_design() -> Callable[[Any], Any]:
 
 
 def _cmd_sets(args: argparse.Namespace) -> int:
-    _check_output_path(args.out, "--out")
+    _check_output_path(args.out, "--out", args.force)
     if args.plot is not None:
-        _check_output_path(args.plot, "--plot")
+        _check_output_path(args.plot, "--plot", args.force)
+        _check_plot_format(args.plot)
     scenario = _load(args)
     from lossympc.scenarios.quadrotor import QuadrotorScenario
 
@@ -138,9 +167,9 @@ def _cmd_sets(args: argparse.Namespace) -> int:
         )
     design_from_scenario = _import_design()
     design = design_from_scenario(scenario)
-    write_json_atomic(args.out, design.to_json_dict())
+    write_json_atomic(args.out, design.to_json_dict(), args.force)
     if args.plot is not None:
-        _save_atomic(args.plot, design.plot)
+        _save_atomic(args.plot, design.plot, args.force)
     print(design.summary())
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot is not None else ""))
     return 0
@@ -174,6 +203,7 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         action="store_true",
         help="finish an interrupted run in --out DIR without redoing finished chunks",
     )
+    _add_force(p)
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
@@ -208,7 +238,9 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
 
 def _check_run_args(args: argparse.Namespace) -> None:
     """The checks ``simulate`` and ``sweep`` share: --out, --episodes, --seed, Dask flags."""
-    _check_out_dir(args.out)
+    _check_out_dir(args.out, args.force)
+    if args.force and args.out.is_symlink():  # write into the folder the link points to
+        args.out = Path(os.path.realpath(args.out))
     if args.episodes is not None and args.episodes < 1:
         raise LossyMPCError(f"--episodes must be >= 1; got {args.episodes}")
     if args.seed is not None and args.seed < 0:
@@ -223,11 +255,16 @@ def _check_run_args(args: argparse.Namespace) -> None:
         )
 
 
-def _check_out_dir(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise LossyMPCError(f"--out {out}: is a file; give a folder for the results")
-    if not out.parent.is_dir():
-        raise LossyMPCError(f"--out {out}: folder '{out.parent}' does not exist; create it first")
+def _check_out_dir(out: Path, force: bool = False) -> None:
+    """``--out`` must be absent or a real folder (a link to one with ``--force``), and the
+    results it would hold regular files."""
+    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE
+
+    check_output_dir(out, "--out", follow_symlink=force)
+    if out.is_dir():
+        for name in (EPISODES_FILE, SUMMARY_FILE, "campaign.json", "risk.json", "sweep.json",
+                     "sweep.parquet"):  # fmt: skip
+            check_output_file(out / name, "--out: file")
 
 
 def _is_quadrotor_source(args: argparse.Namespace) -> bool:
@@ -307,6 +344,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             resume=args.resume,
             checkpoint=checkpoint,
             log=_note,
+            force=args.force,
         )
     except KeyboardInterrupt:
         hint = f"; finished chunks are saved in {out}, rerun with --resume" if checkpoint else ""
@@ -399,6 +437,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             resume=args.resume,
             plot=not args.no_plots,
             log=print,
+            force=args.force,
         )
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; finished points are saved, rerun with --resume",
@@ -491,10 +530,7 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     out: Path = args.out
-    if out.exists() and not out.is_dir():
-        raise LossyMPCError(f"--out {out}: is a file; give a folder for the report")
-    if not out.parent.is_dir():
-        raise LossyMPCError(f"--out {out}: folder '{out.parent}' does not exist; create it first")
+    check_output_dir(out, "--out")
     from lossympc.report.reproduce import reproduce
 
     path = reproduce(out, args.only, args.quick)
@@ -506,15 +542,16 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="controller step vs raw DAQP/OSQP, episodes per second")
     p.add_argument("--out", required=True, type=Path, metavar="FILE.json")
     p.add_argument("--quick", action="store_true", help="short runs (for smoke tests)")
+    _add_force(p)
     p.set_defaults(func=_cmd_bench)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    _check_output_path(args.out, "--out")
+    _check_output_path(args.out, "--out", args.force)
     from lossympc.bench import run_bench
 
     res = run_bench(quick=args.quick)
-    write_json_atomic(args.out, res)
+    write_json_atomic(args.out, res, args.force)
     def f(v: Any) -> str:
         return "n/a" if v is None else f"{v:.1f}"
 

@@ -129,7 +129,7 @@ def test_interrupt_then_resume(tmp_path, problem, design):
     with pytest.raises(KeyboardInterrupt):
         run_campaign(problem, design, out, 13, 1, chunk=3, workers=1, on_chunk=interrupt)
     assert not (out / "episodes.nc").exists()
-    assert len(list((out / CHUNKS_DIR).glob("chunk-*.parquet"))) == 2
+    assert len(list((out / CHUNKS_DIR).glob("chunk-*.json"))) == 2
     (out / CHUNKS_DIR / "chunk-000002.npz").write_bytes(b"half a chunk")  # no .parquet: redo
     with pytest.raises(CampaignError, match="unfinished campaign.*--resume"):
         run_campaign(problem, design, out, 13, 1, chunk=3, workers=1)
@@ -173,7 +173,7 @@ def test_killed_client_then_cli_resume(tmp_path, capsys, design):
     try:
         deadline = time.monotonic() + 150
         while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((out / CHUNKS_DIR).glob("chunk-*.parquet"))) >= 2:
+            if len(list((out / CHUNKS_DIR).glob("chunk-*.json"))) >= 2:
                 break
             time.sleep(0.01)
         assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
@@ -189,7 +189,7 @@ def test_killed_client_then_cli_resume(tmp_path, capsys, design):
         while _group_alive(proc.pid) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not _group_alive(proc.pid), "processes of the killed campaign survived"
-    done = len(list((out / CHUNKS_DIR).glob("chunk-*.parquet")))
+    done = len(list((out / CHUNKS_DIR).glob("chunk-*.json")))
     assert 2 <= done < 30 and not (out / "episodes.nc").exists()
 
     code = main([*args[:4], "--resume", "--workers", "1", *args[10:]])  # N, seed, C: manifest's

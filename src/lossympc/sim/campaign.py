@@ -93,6 +93,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from lossympc import __version__
 from lossympc._atomic_io import (
     check_output_dir,
+    check_output_file,
     ensure_dir,
     read_regular_file,
     write_bytes_atomic,
@@ -733,16 +734,21 @@ def run_campaign(
     if folder is None:
         return _run_campaign(problem, design, None, episodes, seed, **kwargs)
     check_output_dir(folder, "--out", follow_symlink=force)
+    if force and folder.is_symlink():  # --force: write into the folder the link points to
+        folder = Path(os.path.realpath(folder))
     if resume and not folder.is_dir():
         raise CampaignError(
             f"--resume: {folder} does not exist, so there is no campaign to resume; run "
             "without --resume to start one"
         )
+    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE
+
+    for name in (MANIFEST_FILE, EPISODES_FILE, SUMMARY_FILE, RISK_FILE):
+        check_output_file(folder / name, "--out: file")
+    if os.path.lexists(folder / CHUNKS_DIR):
+        ensure_dir(folder / CHUNKS_DIR, "--out: folder")  # a real folder, not a link
     created = not folder.exists()
-    if force:
-        folder.mkdir(exist_ok=True)
-    else:
-        ensure_dir(folder, "--out")
+    ensure_dir(folder, "--out")
     try:
         with folder_lock(folder, LOCK_FILE, "campaign") as lock:
             if lock.stale_pid is not None:

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from lossympc._atomic_io import mkstemp
+from lossympc._atomic_io import check_output_dir, check_output_file, ensure_dir, mkstemp
 from lossympc.errors import LossyMPCError
 
 __all__ = [
@@ -255,12 +255,11 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
     ``out_dir`` is created if its parent exists.
     """
     folder = Path(out_dir)
-    if folder.exists() and not folder.is_dir():
-        raise ResultsError(f"--out {folder}: is a file; give a folder for the results")
-    if not folder.parent.is_dir():
-        raise ResultsError(f"--out {folder}: folder '{folder.parent}' does not exist; create it")
-    folder.mkdir(exist_ok=True)
+    check_output_dir(folder, "--out")  # a real folder, results regular files (no links)
+    ensure_dir(folder, "--out")
     nc, pq = folder / EPISODES_FILE, folder / SUMMARY_FILE
+    check_output_file(nc, "--out: file")
+    check_output_file(pq, "--out: file")
     tmps: list[Path] = []
     try:
         t_nc = _tmp(folder, EPISODES_FILE)

@@ -54,6 +54,7 @@ import numpy as np
 from lossympc._atomic_io import (
     atomic_path,
     check_output_dir,
+    check_output_file,
     ensure_dir,
     read_regular_file,
     write_json_atomic,
@@ -409,16 +410,17 @@ def run_sweep(
     """
     folder = Path(out_dir)
     check_output_dir(folder, "--out", follow_symlink=force)
+    if force and folder.is_symlink():  # --force: write into the folder the link points to
+        folder = Path(os.path.realpath(folder))
+    for name in (_MANIFEST, SWEEP_FILE):
+        check_output_file(folder / name, "--out: file")
     if resume and not folder.is_dir():
         raise SweepError(
             f"--resume: {folder} does not exist, so there is no sweep to resume; run without "
             "--resume to start one"
         )
     created = not folder.exists()
-    if force:
-        folder.mkdir(exist_ok=True)
-    else:
-        ensure_dir(folder, "--out")
+    ensure_dir(folder, "--out")
     try:
         with folder_lock(folder, LOCK_FILE, "sweep"):
             return _run_sweep(
