@@ -189,8 +189,14 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         "--scheduler",
         default=None,
         metavar="ADDRESS",
-        help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786",
+        help="run on an existing Dask cluster: tcp://HOST:PORT, or tls://HOST:PORT with "
+        "--tls-ca and --tls-cert (other schemes are refused)",
     )
+    for name, what in (("ca", "the cluster's CA certificate (PEM)"),
+                       ("cert", "this client's certificate (PEM)"),
+                       ("key", "this client's private key (PEM), if not in --tls-cert")):
+        p.add_argument(f"--tls-{name}", dest=f"tls_{name}", default=None, metavar="FILE",
+                       help=f"for a tls:// --scheduler: {what}")  # fmt: skip
     p.add_argument(
         "--chunk",
         type=int,
@@ -249,10 +255,18 @@ def _check_run_args(args: argparse.Namespace) -> None:
         raise LossyMPCError(f"--workers must be >= 1; got {args.workers}")
     if args.chunk is not None and args.chunk < 1:
         raise LossyMPCError(f"--chunk must be >= 1; got {args.chunk}")
-    if args.scheduler is not None and "://" not in args.scheduler:
-        raise LossyMPCError(
-            f"--scheduler {args.scheduler}: expected an address like tcp://HOST:PORT"
-        )
+    tls = _tls(args)
+    if args.scheduler is not None:
+        from lossympc.sim.campaign import scheduler_security
+
+        scheduler_security(args.scheduler, tls)  # the scheme and the certificate files
+    elif tls:
+        raise LossyMPCError("--tls-ca/--tls-cert/--tls-key need a tls:// --scheduler")
+
+
+def _tls(args: argparse.Namespace) -> dict[str, str]:
+    return {k: getattr(args, f"tls_{k}") for k in ("ca", "cert", "key")
+            if getattr(args, f"tls_{k}", None)}  # fmt: skip
 
 
 def _check_out_dir(out: Path, force: bool = False) -> None:
@@ -345,6 +359,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             checkpoint=checkpoint,
             log=_note,
             force=args.force,
+            tls=_tls(args),
         )
     except KeyboardInterrupt:
         hint = f"; finished chunks are saved in {out}, rerun with --resume" if checkpoint else ""
@@ -438,6 +453,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             plot=not args.no_plots,
             log=print,
             force=args.force,
+            tls=_tls(args),
         )
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; finished points are saved, rerun with --resume",

@@ -459,15 +459,48 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
+class _NoHttp(WorkerPlugin):
+    """Worker plugin: close the worker's HTTP server (distributed always starts one; its
+    routes are emptied by :data:`_PRIVATE_CONFIG` so it serves nothing meanwhile)."""
+
+    name = "lossympc-no-http"
+
+    def setup(self, worker: Any) -> None:
+        server = getattr(worker, "http_server", None)
+        if server is not None:
+            server.stop()
+
+
+#: Dask settings while a local cluster runs: no HTTP routes (no /metrics, no worker pages).
+_PRIVATE_CONFIG = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+#: Seconds a connection to a --scheduler may take (TCP connect and handshake), and the hard
+#: limit on the whole client start against a silent or hostile peer (twice it plus 5 s).
+CONNECT_TIMEOUT = 15.0
+SCHEMES = ("tcp://", "tls://")
+
+
 @contextlib.contextmanager
 def local_cluster(workers: int) -> Iterator[Any]:
-    """A :class:`distributed.Client` on a LocalCluster of ``workers`` single-threaded worker
-    processes on 127.0.0.1 (no dashboard; logs below ERROR silenced); closed on exit.
-    The workers ignore SIGINT: Ctrl-C interrupts the client, which shuts them down."""
+    """A :class:`distributed.Client` on a private LocalCluster of ``workers``
+    single-threaded worker processes, closed on exit.
+
+    Private: every connection is TLS with a certificate made for this run
+    (``Security.temporary()``, held in memory, required of both ends), so no other local
+    process can connect to the scheduler, nannies or workers; all listen on 127.0.0.1 only;
+    no dashboard and no HTTP server (distributed starts one per node: their routes are
+    emptied and they are closed at once). Logs below ERROR are silenced. The workers ignore
+    SIGINT: Ctrl-C interrupts the client, which shuts them down."""
+    import dask
     from distributed import Client, LocalCluster
+    from distributed.security import Security
 
     workers = _int_arg(workers, "workers", 1)
     with contextlib.ExitStack() as stack:
+        stack.enter_context(dask.config.set(_PRIVATE_CONFIG))
+        try:
+            security = Security.temporary()
+        except ImportError as exc:  # pragma: no cover - cryptography is a dependency
+            raise CampaignError(f"a private local cluster needs 'cryptography' ({exc})") from None
         with _sigint_ignored():
             try:
                 cluster = stack.enter_context(
@@ -476,7 +509,12 @@ def local_cluster(workers: int) -> Iterator[Any]:
                         threads_per_worker=1,
                         processes=True,
                         host="127.0.0.1",
+                        protocol="tls://",
+                        security=security,
                         dashboard_address=None,
+                        worker_dashboard_address=None,
+                        # an explicit free port: no "Port 8787 is already in use" warning
+                        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
                         silence_logs=logging.ERROR,
                     )
                 )
@@ -487,24 +525,96 @@ def local_cluster(workers: int) -> Iterator[Any]:
                     "'if __name__ == \"__main__\":' (worker processes re-import the main "
                     "module), or run in this process with workers=1"
                 ) from None
-        client = stack.enter_context(Client(cluster))
+        server = getattr(cluster.scheduler, "http_server", None)
+        if server is not None:
+
+            async def stop_http() -> None:
+                server.stop()
+
+            cluster.sync(stop_http)
+        client = stack.enter_context(Client(cluster, security=security))
         client.register_plugin(_IgnoreSigint())  # restarted workers too
+        client.register_plugin(_NoHttp())
         yield client
+
+
+def scheduler_security(scheduler: str, tls: Mapping[str, str] | None) -> Any:
+    """The :class:`distributed.security.Security` for ``--scheduler`` (None for ``tcp://``).
+
+    ``tls://`` needs ``tls["ca"]`` (the cluster's CA certificate) and ``tls["cert"]`` (this
+    client's certificate; ``tls["key"]`` its key if not in the same file). Any other scheme
+    is refused (:class:`CampaignError`, one line)."""
+    from distributed.security import Security
+
+    if not isinstance(scheduler, str) or not scheduler.startswith(SCHEMES):
+        scheme = str(scheduler).partition("://")[0] if "://" in str(scheduler) else ""
+        what = f"scheme {scheme}://" if scheme else "no scheme"
+        raise CampaignError(
+            f"--scheduler {str(scheduler)[:200]}: {what} is not supported; give tcp://HOST:PORT "
+            "or tls://HOST:PORT (with --tls-ca and --tls-cert)"
+        )
+    tls = {k: v for k, v in (tls or {}).items() if v}
+    if scheduler.startswith("tcp://"):
+        if tls:
+            raise CampaignError(
+                f"--scheduler {scheduler}: --tls-* options need a tls:// address"
+            )
+        return None
+    missing = [f"--tls-{k}" for k in ("ca", "cert") if k not in tls]
+    if missing:
+        raise CampaignError(
+            f"--scheduler {scheduler}: a tls:// scheduler needs {' and '.join(missing)} (the "
+            "cluster's CA certificate and this client's certificate, PEM files)"
+        )
+    for k, path in tls.items():
+        read_regular_file(path, 1 << 20, f"--tls-{k}")
+    return Security(
+        tls_ca_file=tls["ca"], tls_client_cert=tls["cert"], tls_client_key=tls.get("key"),
+        require_encryption=True,
+    )
 
 
 @contextlib.contextmanager
 def _connect(scheduler: str, tls: Mapping[str, str] | None = None) -> Iterator[Any]:
+    import dask
     from distributed import Client
 
-    try:
-        client = Client(scheduler, timeout="15s")
-    except (OSError, TimeoutError, ValueError) as exc:
+    security = scheduler_security(scheduler, tls)
+    timeout = CONNECT_TIMEOUT
+    box: dict[str, Any] = {}
+
+    def start() -> None:
+        try:
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s",
+                                  "distributed.comm.timeouts.tcp": f"{timeout}s"}):  # fmt: skip
+                box["client"] = Client(scheduler, timeout=f"{timeout}s", security=security)
+        except BaseException as exc:  # handed to the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=start, name="lossympc-connect", daemon=True)
+    thread.start()
+    thread.join(2 * timeout + 5)
+    exc = box.get("error")
+    if thread.is_alive() or exc is not None or "client" not in box:
+        if thread.is_alive():
+            why = f"no answer within {2 * timeout + 5:g} s"
+        elif isinstance(exc, MemoryError):
+            why = "the peer sent an oversized message"
+        else:
+            why = _one_line_exc(exc)
         raise CampaignError(
-            f"--scheduler {scheduler}: cannot connect ({exc}); start a scheduler there "
-            "(dask scheduler) or leave --scheduler out to use a local cluster"
+            f"--scheduler {scheduler}: cannot connect ({why}); start a scheduler there "
+            "(dask scheduler), check --tls-* for a tls:// one, or leave --scheduler out to use "
+            "a local cluster"
         ) from None
-    with client:
+    with box["client"] as client:
         yield client
+
+
+def _one_line_exc(exc: BaseException | None) -> str:
+    text = str(exc).strip() if exc is not None else ""
+    text = text or type(exc).__name__
+    return "; ".join(line.strip() for line in text.splitlines() if line.strip())[:300]
 
 
 def _cpus() -> int:

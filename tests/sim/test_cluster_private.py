@@ -1,0 +1,174 @@
+"""The local cluster is private (TLS with a per-run certificate, loopback only, no HTTP
+server); --scheduler takes tcp:// and tls:// only and gives up on a silent peer."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import psutil
+import pytest
+
+from lossympc.cli import main
+from lossympc.sim import campaign
+from lossympc.sim.campaign import CampaignError, load_problem, local_cluster, run_campaign
+
+GAINS = ("design.K=[[-5.0384, -5.1384]]", "design.L=[[-0.1134], [-0.0943]]")
+
+
+def _listening(pids) -> set[tuple[str, int]]:
+    out = set()
+    for pid in pids:
+        try:
+            conns = psutil.Process(pid).net_connections(kind="inet")
+        except psutil.Error:
+            continue
+        out |= {(c.laddr.ip, c.laddr.port) for c in conns if c.status == psutil.CONN_LISTEN}
+    return out
+
+
+def _speaks_http(port: int) -> bool:
+    with socket.create_connection(("127.0.0.1", port), timeout=2) as s:
+        s.settimeout(2)
+        s.sendall(b"GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n")
+        try:
+            head = s.recv(16)
+        except (TimeoutError, ConnectionError, OSError):
+            return False
+    return head.startswith(b"HTTP/")
+
+
+INTRUDER = r"""
+import sys, dask
+dask.config.set({"distributed.comm.timeouts.connect": "2s", "distributed.comm.timeouts.tcp": "2s"})
+from distributed import Client
+from distributed.security import Security
+refused = 0
+for addr in sys.argv[1:]:
+    for how in ("plain", "own-cert", "tcp"):
+        target = addr.replace("tls://", "tcp://") if how == "tcp" else addr
+        try:
+            kw = {"security": Security.temporary()} if how == "own-cert" else {}
+            c = Client(target, timeout="2s", **kw)
+        except BaseException:
+            refused += 1
+            continue
+        print("CONNECTED", how, target, c.run(lambda: 1), flush=True)
+        c.close()
+print("refused", refused, flush=True)
+"""
+
+
+def test_local_cluster_is_private_and_serves_no_http():
+    me = psutil.Process()
+    before = _listening([me.pid])
+    with local_cluster(2) as client:
+        info = client.scheduler_info()
+        sched = info["address"]
+        workers = list(info["workers"])
+        assert sched.startswith("tls://127.0.0.1:") and len(workers) == 2
+        assert all(w.startswith("tls://127.0.0.1:") for w in workers)
+        kids = [p.pid for p in me.children(recursive=True)]
+        ports = (_listening([me.pid]) - before) | _listening(kids)
+        assert ports, "the cluster listens somewhere"
+        assert {ip for ip, _ in ports} == {"127.0.0.1"}, ports
+        http = [port for _, port in ports if _speaks_http(port)]
+        assert http == [], f"HTTP servers on {http}"
+        # another local process, without this run's certificate, tries the scheduler and a
+        # worker: plain, with a certificate of its own, and over tcp://
+        proc = subprocess.run([sys.executable, "-c", INTRUDER, sched, workers[0]],
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert "CONNECTED" not in proc.stdout, proc.stdout
+        assert "refused 6" in proc.stdout, proc.stdout + proc.stderr[-2000:]
+        assert client.submit(lambda x: x + 1, 1).result() == 2  # this run's client works
+
+
+def test_scheduler_schemes_are_checked_in_one_line(tmp_path, capsys):
+    out = str(tmp_path / "x")
+    cases = [
+        (["--scheduler", "ucx://127.0.0.1:1"], "scheme ucx:// is not supported"),
+        (["--scheduler", "tls://127.0.0.1:1"], "needs --tls-ca and --tls-cert"),
+        (["--scheduler", "tls://127.0.0.1:1", "--tls-ca", str(tmp_path / "no.pem"),
+          "--tls-cert", str(tmp_path / "no.pem")], "not found"),
+        (["--scheduler", "tcp://127.0.0.1:1", "--tls-ca", "a"], "need a tls:// address"),
+        (["--tls-ca", "a"], "need a tls:// --scheduler"),
+    ]
+    for extra, msg in cases:
+        code = main(["simulate", "thesis-ch2", "--out", out, *extra])
+        err = capsys.readouterr().err
+        assert code == 2 and len(err.splitlines()) == 1 and msg in err, (extra, err)
+    assert not (tmp_path / "x").exists()
+
+
+def test_silent_scheduler_gives_up(monkeypatch):
+    monkeypatch.setattr(campaign, "CONNECT_TIMEOUT", 1.0)
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    held = []
+
+    def accept():
+        while True:
+            try:
+                held.append(srv.accept()[0])  # accept and never answer
+            except OSError:
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+    port = srv.getsockname()[1]
+    problem = load_problem("thesis-ch2", [*GAINS, "simulation.steps=5"])
+    try:
+        for scheme in ("tcp", "tls"):
+            t0 = time.monotonic()
+            with pytest.raises(CampaignError, match="cannot connect"):
+                with campaign._connect(f"{scheme}://127.0.0.1:{port}", None if scheme == "tcp"
+                                       else _tls_files(problem, None)):  # fmt: skip
+                    pass
+            assert time.monotonic() - t0 < 10
+    finally:
+        srv.close()
+        for c in held:
+            c.close()
+
+
+def _tls_files(_problem, folder):
+    """PEM files of a temporary certificate (CA = the certificate itself)."""
+    import tempfile
+    from pathlib import Path
+
+    from distributed.security import Security
+
+    sec = Security.temporary()
+    d = Path(folder or tempfile.mkdtemp())
+    (d / "cert.pem").write_text(sec.tls_ca_file)
+    (d / "key.pem").write_text(sec.tls_client_key)
+    return {"ca": str(d / "cert.pem"), "cert": str(d / "cert.pem"), "key": str(d / "key.pem")}
+
+
+def test_tls_scheduler_with_certificate_files(tmp_path, capsys):
+    """A real tls:// cluster (threads, in this process) reached with --tls-* files."""
+    from distributed import LocalCluster
+    from distributed.security import Security
+
+    files = _tls_files(None, tmp_path)
+    sec = Security(tls_ca_file=files["ca"], tls_client_cert=files["cert"],
+                   tls_client_key=files["key"], tls_scheduler_cert=files["cert"],
+                   tls_scheduler_key=files["key"], tls_worker_cert=files["cert"],
+                   tls_worker_key=files["key"], require_encryption=True)  # fmt: skip
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tls://",
+                      host="127.0.0.1", security=sec, dashboard_address=None) as cluster:
+        addr = cluster.scheduler_address
+        args = ["simulate", "thesis-ch2", "--out", str(tmp_path / "r"), "--episodes", "4",
+                "--chunk", "2", "--set", GAINS[0], "--set", GAINS[1], "--set",
+                "simulation.steps=10", "--scheduler", addr]  # fmt: skip
+        code = main([*args, "--tls-ca", files["ca"], "--tls-cert", files["cert"],
+                     "--tls-key", files["key"]])  # fmt: skip
+        text, err = capsys.readouterr()
+        assert code == 0, err
+        assert f"on the Dask scheduler {addr}" in text
+    res = run_campaign(load_problem("thesis-ch2", [*GAINS, "simulation.steps=10"]), None,
+                       tmp_path / "r", resume=True, workers=1)  # fmt: skip
+    assert res.chunks_run == 0 and res.episodes == 4
