@@ -203,7 +203,9 @@ def read_regular_file(path: str | os.PathLike, max_bytes: int, what: str = "file
         check(os.stat(name))
         fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except FileNotFoundError:
-        raise InputFileError(f"{what} {name!r} not found; check the path") from None
+        raise InputFileError(
+            f"{what} {name!r} cannot be read (not found); check the path"
+        ) from None
     except OSError as exc:
         raise InputFileError(f"{what} {name!r} cannot be opened ({exc.strerror})") from None
     try:

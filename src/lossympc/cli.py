@@ -249,6 +249,10 @@ def _check_run_args(args: argparse.Namespace) -> None:
         args.out = Path(os.path.realpath(args.out))
     if args.episodes is not None and args.episodes < 1:
         raise LossyMPCError(f"--episodes must be >= 1; got {args.episodes}")
+    from lossympc.limits import check, limits_of
+
+    if args.episodes is not None:  # before anything is built for them (issue 12)
+        check(limits_of(args.scenario, args.overrides), "episodes", "--episodes", args.episodes)
     if args.seed is not None and args.seed < 0:
         raise LossyMPCError(f"--seed must be >= 0; got {args.seed}")
     if args.workers is not None and args.workers < 1:
@@ -337,6 +341,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from lossympc.sim.campaign import LARGE_CAMPAIGN, load_problem, run_campaign
 
     problem = load_problem(args.scenario, args.overrides)  # checks channel tables too
+    from lossympc.limits import check, limits_of
+
+    check(limits_of(args.scenario, args.overrides), "samples", "--episodes x (steps + 1)",
+          (args.episodes or 1) * (problem.scenario.steps + 1))  # fmt: skip
     _import_design()
     checkpoint = (
         args.resume
@@ -485,6 +493,10 @@ def _add_risk(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--level", type=float, default=1e-3, metavar="P", help="risk level (default 1e-3)"
     )
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="limits.KEY=VALUE",
+        help="raise a work limit, e.g. limits.horizon=1000000 (see lossympc.limits)",
+    )
     p.set_defaults(func=_cmd_risk)
 
 
@@ -510,6 +522,14 @@ def _cmd_risk(args: argparse.Namespace) -> int:
         )
     if args.horizon < 1:
         raise LossyMPCError(f"--horizon must be >= 1; got {args.horizon}")
+    from lossympc.limits import check, override_limits
+
+    lim = override_limits(args.overrides)
+    check(lim, "horizon", "--horizon", args.horizon)
+    for key in ("tau", "T"):
+        value = spec.get(key)
+        if isinstance(value, int) and not isinstance(value, bool):
+            check(lim, key, f"--channel {key}", value)
     given: dict[str, Any] = {}
     if is_probabilistic(spec):  # tau/T here are design bounds, not channel parameters
         given = {k: spec.pop(k) for k in ("tau", "T") if k in spec}
@@ -618,6 +638,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (LossyMPCError, ValueError, OSError) as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except RecursionError:
+        print(f"{PROG}: error: input nested too deeply (TOML tables/arrays or a --set key); "
+              "a scenario needs a few levels", file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
+    except MemoryError:
+        print(f"{PROG}: error: out of memory: an input is too large (see the limits in "
+              "lossympc.limits, --set limits.<key>=...)", file=sys.stderr)  # fmt: skip
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

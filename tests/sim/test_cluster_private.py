@@ -159,7 +159,8 @@ def test_tls_scheduler_with_certificate_files(tmp_path, capsys):
                    tls_scheduler_key=files["key"], tls_worker_cert=files["cert"],
                    tls_worker_key=files["key"], require_encryption=True)  # fmt: skip
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tls://",
-                      host="127.0.0.1", security=sec, dashboard_address=None) as cluster:
+                      host="127.0.0.1", security=sec, dashboard_address=None,
+                      scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as cluster:
         addr = cluster.scheduler_address
         args = ["simulate", "thesis-ch2", "--out", str(tmp_path / "r"), "--episodes", "4",
                 "--chunk", "2", "--set", GAINS[0], "--set", GAINS[1], "--set",

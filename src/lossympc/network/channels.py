@@ -511,20 +511,27 @@ class Trace:
     @classmethod
     def from_file(cls, path: str | Path) -> Trace:
         """Read 0/1 tokens separated by whitespace, commas or newlines; ``#`` starts a comment."""
+        from lossympc._atomic_io import read_regular_file
+
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
+        try:  # a regular file of bounded size only: never a FIFO or a device (issue 12)
+            data = read_regular_file(path, 1 << 30, "trace file")
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
             raise TraceFileError(
-                f"trace file {str(path)!r} cannot be read ({exc.strerror}); check the path"
+                f"trace file {str(path)!r} is not UTF-8 text (byte {exc.start}); write 0/1 "
+                "tokens"
             ) from None
+        except (OSError, ValueError) as exc:
+            raise TraceFileError(f"{exc}") from None
         values: list[int] = []
         for lineno, line in enumerate(text.splitlines(), start=1):
             for m in _TOKEN.finditer(line.split("#", 1)[0]):
                 token = m.group()
                 if token not in ("0", "1"):
                     raise TraceFileError(
-                        f"trace file {str(path)!r}: token {token!r} (entry {len(values) + 1}, "
+                        f"trace file {str(path)!r}: token {token[:12]!r}"
+                        f"{'...' if len(token) > 12 else ''} (entry {len(values) + 1}, "
                         f"line {lineno}, column {m.start() + 1}) is not 0 or 1"
                     )
                 values.append(int(token))

@@ -175,7 +175,10 @@ def load_scenario_data(
     """The scenario's TOML dict with ``overrides`` applied, not yet validated, with its
     ``source`` (name or path, for messages) and the folder relative paths start from."""
     data, source, base_dir = _read_source(os.fspath(name_or_path))
-    return apply_overrides(data, list(overrides)), source, base_dir
+    from lossympc.limits import split_limits  # sizes checked before any work (issue 12)
+
+    data, _ = split_limits(apply_overrides(data, list(overrides)), source, base_dir)
+    return data, source, base_dir
 
 
 def list_scenarios() -> list[tuple[str, str]]:

@@ -477,6 +477,7 @@ _PRIVATE_CONFIG = {"distributed.scheduler.http.routes": [], "distributed.worker.
 #: limit on the whole client start against a silent or hostile peer (twice it plus 5 s).
 CONNECT_TIMEOUT = 15.0
 SCHEMES = ("tcp://", "tls://")
+_ABSENT = object()
 
 
 @contextlib.contextmanager
@@ -591,11 +592,19 @@ def _connect(scheduler: str, tls: Mapping[str, str] | None = None) -> Iterator[A
         except BaseException as exc:  # handed to the caller's thread
             box["error"] = exc
 
+    # a Client that fails to start leaves dask's global "scheduler" set to dask.distributed
+    # (later xarray writes would then ask for a client): restore it on failure
+    saved = {k: dask.config.config.get(k, _ABSENT) for k in ("scheduler", "shuffle")}
     thread = threading.Thread(target=start, name="lossympc-connect", daemon=True)
     thread.start()
     thread.join(2 * timeout + 5)
     exc = box.get("error")
     if thread.is_alive() or exc is not None or "client" not in box:
+        for k, v in saved.items():
+            if v is _ABSENT:
+                dask.config.config.pop(k, None)
+            else:
+                dask.config.config[k] = v
         if thread.is_alive():
             why = f"no answer within {2 * timeout + 5:g} s"
         elif isinstance(exc, MemoryError):

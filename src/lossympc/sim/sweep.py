@@ -474,6 +474,13 @@ def _run_sweep(
         episodes = int(old["episodes"]) if resume and old is not None else 1
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise SweepError(f"--episodes must be an integer >= 1; got {episodes!r}")
+    from lossympc.limits import check, limits_of
+
+    lim = limits_of(scenario, overrides)
+    check(lim, "episodes", "--episodes", episodes)
+    # counted before the values are parsed: a huge grid is refused at once
+    check(lim, "grid", "--grid (points)",
+          math.prod(len(_split_values(t.partition("=")[2])) for t in grids))  # fmt: skip
     grid = parse_grid(grids)
     keys = [k for k, _ in grid]
     points = _points(grid)
