@@ -29,6 +29,8 @@ def builtin_names() -> list[str]:
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
+    except RecursionError:
+        raise ScenarioError(f"{source}: invalid TOML: nested too deeply") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: invalid TOML: {exc}; fix the syntax there") from None
 
@@ -77,17 +79,25 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key, sep, value = text.partition("=")
     key, value = key.strip(), value.strip()
     parts = key.split(".")
+    shown = text if len(text) <= 80 else text[:77] + "..."  # an excerpt, never all of it
     if not sep or not key or any(not p.strip() for p in parts):
         raise ScenarioError(
-            f"override '{text}': expected KEY=VALUE with a dotted key, e.g. design.N=12"
+            f"override '{shown}': expected KEY=VALUE with a dotted key, e.g. design.N=12"
+        )
+    if len(parts) > 32:
+        raise ScenarioError(
+            f"override '{shown}': key nested {len(parts)} levels deep; scenario keys have a few"
         )
     parts = [p.strip() for p in parts]
+    text = shown
     if not value:
         raise ScenarioError(
             f"override '{text}': no value after '='; give one, e.g. {key}=1.0 or {key}=\"text\""
         )
     try:
         return parts, tomllib.loads(f"v = {value}")["v"]
+    except RecursionError:
+        raise ScenarioError(f"override '{text}': value nested too deeply") from None
     except tomllib.TOMLDecodeError as exc:
         if value[0] in "[{\"'" or (value[0].isdigit() and "," in value):
             raise ScenarioError(
