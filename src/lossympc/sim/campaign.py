@@ -8,9 +8,12 @@ Execution. Episodes are grouped into chunks of ``C`` consecutive episodes (chunk
 holds ``j*C .. min((j+1)*C, N) - 1``), one task per chunk. Where they run:
 
 - ``client``: an existing :class:`distributed.Client` (the sweep shares one);
-- ``scheduler="tcp://HOST:PORT"``: an existing Dask cluster;
-- ``workers=W >= 2``: a :class:`distributed.LocalCluster` of ``W`` single-threaded worker
-  processes bound to 127.0.0.1, no dashboard, closed on exit (context managers);
+- ``scheduler="tcp://HOST:PORT"`` or ``"tls://HOST:PORT"`` (``tls``: CA, certificate and
+  key files): an existing Dask cluster; other schemes are refused, and the connection and
+  its handshake have a hard deadline (:data:`CONNECT_TIMEOUT`);
+- ``workers=W >= 2``: a private :class:`distributed.LocalCluster` (:func:`local_cluster`:
+  TLS with a per-run certificate, 127.0.0.1 only, no dashboard or HTTP server) of ``W``
+  single-threaded worker processes, closed on exit (context managers);
 - ``workers=1``: in this process, without Dask (no cluster start-up, no pickling; the
   results are identical since each episode depends only on ``(seed, i)``);
 - neither: in this process below :data:`LARGE_CAMPAIGN` episodes or on a one-core machine,
