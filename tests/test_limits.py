@@ -11,8 +11,8 @@ import pytest
 from lossympc.cli import main
 from lossympc.limits import DEFAULTS, LimitError, split_limits
 from lossympc.scenarios import load_scenario_data
+from lossympc.sim.campaign import load_problem
 
-GAINS = ("--set", "design.K=[[-5.0384, -5.1384]]", "--set", "design.L=[[-0.1134], [-0.0943]]")
 BIG_GRID = ",".join(str(i) for i in range(100_000))
 
 
@@ -72,9 +72,8 @@ def test_limits_can_be_raised_and_are_validated(tmp_path, capsys):
     with pytest.raises(LimitError, match="simulation.steps = 200000.*limits.steps=200000"):
         load_scenario_data("thesis-ch2", ["simulation.steps=200000"])
     out = tmp_path / "s.json"
-    code = main(["sets", "thesis-ch2", *GAINS, "--out", str(out), "--set", "design.N=600",
-                 "--set", "limits.N=600"])  # fmt: skip
-    assert code == 0, capsys.readouterr().err
+    problem = load_problem("thesis-ch2", ["design.N=600", "limits.N=600"])
+    assert problem.scenario.N == 600 and "limits" not in problem.raw
     for bad, msg in [("limits.nope=3", "limits.nope: unknown limit"),
                      ("limits.steps=0", "limits.steps: expected an integer >= 1"),
                      ("limits.steps=1.5", "expected an integer"), ("limits=3", "expected a table")]:

@@ -66,7 +66,7 @@ def _chunk_files(out: Path) -> dict[str, bytes]:
 
 def test_second_campaign_into_a_running_folder_is_refused(tmp_path, capsys, problem, design):
     out = tmp_path / "R"
-    args = ["simulate", "thesis-ch2", "--out", str(out), "--episodes", "40", "--chunk", "4",
+    args = ["simulate", "thesis-ch2", "--out", str(out), "--episodes", "120", "--chunk", "10",
             "--workers", "1", "--set", GAINS[0], "--set", GAINS[1], "--set",
             "simulation.steps=30"]  # fmt: skip
     first = subprocess.Popen([sys.executable, "-m", "lossympc.cli", *args, "--seed", "0"],
@@ -91,7 +91,7 @@ def test_second_campaign_into_a_running_folder_is_refused(tmp_path, capsys, prob
     manifest = json.loads((out / MANIFEST_FILE).read_text())
     assert manifest["seed"] == 0 and manifest["complete"]
     ds, summary = load_results(out)
-    ref, sref = simulate(problem.scenario, 40, 0, design=design)
+    ref, sref = simulate(problem.scenario, 120, 0, design=design)
     assert_same(ds, ref, summary, sref)
     assert ds.attrs["campaign_id"] == manifest["campaign_id"]
     assert not (out / LOCK_FILE).exists()

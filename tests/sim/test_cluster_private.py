@@ -42,24 +42,57 @@ def _speaks_http(port: int) -> bool:
 
 
 INTRUDER = r"""
-import sys, dask
-dask.config.set({"distributed.comm.timeouts.connect": "2s", "distributed.comm.timeouts.tcp": "2s"})
+import sys
+addr, how = sys.argv[1:]
+if how == "nocert":  # a TLS client that presents no certificate (and trusts anything)
+    import socket, ssl
+    host, port = addr.split("://")[1].rsplit(":", 1)
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.check_hostname, ctx.verify_mode = False, ssl.CERT_NONE
+    try:
+        with socket.create_connection((host, int(port)), timeout=5) as raw:
+            with ctx.wrap_socket(raw) as s:
+                s.sendall(bytes(16))
+                data = s.recv(16)
+    except (ssl.SSLError, OSError) as exc:
+        print("refused", how, type(exc).__name__, flush=True)
+    else:
+        print("refused" if not data else "CONNECTED", how, flush=True)
+    sys.exit()
 from distributed import Client
-from distributed.security import Security
-refused = 0
-for addr in sys.argv[1:]:
-    for how in ("plain", "own-cert", "tcp"):
-        target = addr.replace("tls://", "tcp://") if how == "tcp" else addr
-        try:
-            kw = {"security": Security.temporary()} if how == "own-cert" else {}
-            c = Client(target, timeout="2s", **kw)
-        except BaseException:
-            refused += 1
-            continue
-        print("CONNECTED", how, target, c.run(lambda: 1), flush=True)
-        c.close()
-print("refused", refused, flush=True)
+kw = {}
+if how == "own-cert":
+    from distributed.security import Security
+    kw["security"] = Security.temporary()
+target = addr.replace("tls://", "tcp://") if how == "tcp" else addr
+try:
+    c = Client(target, timeout="5s", **kw)
+except BaseException as exc:
+    print("refused", how, type(exc).__name__, flush=True)
+else:
+    print("CONNECTED", how, c.run(lambda: 1), flush=True)
+    c.close()
 """
+
+
+def _intrude(addresses, hows=("nocert", "own-cert", "tcp")) -> list[str]:
+    """Run one intruder process per (address, way), in parallel; their stdout lines."""
+    procs = [subprocess.Popen([sys.executable, "-c", INTRUDER, a, h], stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL, text=True)
+             for a in addresses for h in hows]  # fmt: skip
+    return [p.communicate(timeout=120)[0].strip() for p in procs]
+
+
+def test_intruder_connects_to_an_open_cluster():
+    """The intruder is able to connect where nothing stops it (so its refusals below mean
+    something)."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, processes=False, protocol="tcp://", host="127.0.0.1",
+                      dashboard_address=None,
+                      scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as cluster:
+        (line,) = _intrude([cluster.scheduler_address], hows=("plain",))
+    assert line.startswith("CONNECTED plain"), line
 
 
 def test_local_cluster_is_private_and_serves_no_http():
@@ -78,11 +111,9 @@ def test_local_cluster_is_private_and_serves_no_http():
         http = [port for _, port in ports if _speaks_http(port)]
         assert http == [], f"HTTP servers on {http}"
         # another local process, without this run's certificate, tries the scheduler and a
-        # worker: plain, with a certificate of its own, and over tcp://
-        proc = subprocess.run([sys.executable, "-c", INTRUDER, sched, workers[0]],
-                              capture_output=True, text=True, timeout=120)  # fmt: skip
-        assert "CONNECTED" not in proc.stdout, proc.stdout
-        assert "refused 6" in proc.stdout, proc.stdout + proc.stderr[-2000:]
+        # worker: TLS without a certificate, with a certificate of its own, and over tcp://
+        lines = _intrude([sched, workers[0]])
+        assert len(lines) == 6 and all(x.startswith("refused") for x in lines), lines
         assert client.submit(lambda x: x + 1, 1).result() == 2  # this run's client works
 
 
@@ -173,3 +204,39 @@ def test_tls_scheduler_with_certificate_files(tmp_path, capsys):
     res = run_campaign(load_problem("thesis-ch2", [*GAINS, "simulation.steps=10"]), None,
                        tmp_path / "r", resume=True, workers=1)  # fmt: skip
     assert res.chunks_run == 0 and res.episodes == 4
+
+
+def test_hostile_scheduler_sending_a_huge_frame_is_one_error(monkeypatch):
+    """A peer that answers with a frame header announcing 2**62 bytes: refused as a
+    CampaignError (no MemoryError, no hang)."""
+    import struct
+
+    monkeypatch.setattr(campaign, "CONNECT_TIMEOUT", 2.0)
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                c = srv.accept()[0]
+            except OSError:
+                return
+            held.append(c)
+            try:
+                c.sendall(struct.pack("<Q", 2**62) + b"\0" * 64)
+            except OSError:
+                pass
+
+    threading.Thread(target=serve, daemon=True).start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(CampaignError, match="cannot connect"):
+            with campaign._connect(f"tcp://127.0.0.1:{srv.getsockname()[1]}"):
+                pass
+    finally:
+        srv.close()
+        for c in held:
+            c.close()
+    assert time.monotonic() - t0 < 12
