@@ -494,7 +494,12 @@ def _run_sweep(
         problems = [load_problem(scenario, [*overrides, *p.overrides]) for p in points]
     # the base (before the grid values) need not be a valid scenario: only compared on resume
     base = _normal(base_data)
+    from lossympc.scenarios import builtin_names
+
     files: dict[str, str] = {}
+    src = Path(os.fspath(scenario)).expanduser()
+    if os.fspath(scenario) not in builtin_names() and src.is_file():
+        files["scenario"] = str(src.resolve())  # quadrotor scenarios too
     for point, problem in zip(points, problems, strict=True):
         for role, path in getattr(problem, "inputs", {}).items():
             files[role if role == "scenario" else f"point-{point.index:04d}.{role}"] = path
