@@ -21,6 +21,8 @@ from typing import Any
 
 from lossympc import __version__
 from lossympc._atomic_io import atomic_path, write_text_atomic  # noqa: F401 (public here)
+from lossympc._atomic_io import check_output_dir as check_output_dir
+from lossympc._atomic_io import check_output_file as check_output_file
 from lossympc._atomic_io import write_json_atomic as _write_json_atomic
 from lossympc.errors import LossyMPCError
 
@@ -31,31 +33,61 @@ EXIT_USAGE = 2
 # --------------------------------------------------------------------------- helpers
 
 
+def _note(text: str) -> None:
+    """A note for the user (not an error) as one line on stderr."""
+    print(f"{PROG}: note: {text}", file=sys.stderr)
+
+
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip() or type(exc).__name__
     return "; ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
-def _check_output_path(path: Path, option: str) -> None:
-    """Fail early (before long computations) when ``path`` cannot be written."""
-    if path.is_dir():
+def _check_output_path(path: Path, option: str, force: bool = False) -> None:
+    """Fail early (before long computations) when ``path`` cannot be written: it must be
+    absent or a regular file (a symbolic link only with ``--force``, which replaces the link
+    itself), in an existing folder."""
+    if path.is_dir() and not path.is_symlink():
         raise LossyMPCError(f"{option} {path}: is a folder; give a file name, e.g. {path}/out.json")
+    check_output_file(path, option, replace_symlink=force)
     parent = path.parent
     if not parent.is_dir():
         raise LossyMPCError(f"{option} {path}: folder '{parent}' does not exist; create it first")
 
 
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
-    """Serialize ``obj`` as strict JSON (no NaN/inf) and write it atomically."""
+def _check_plot_format(path: Path, option: str = "--plot") -> None:
+    """The plot's file name must end in a format matplotlib writes (checked before work)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in formats:
+        raise LossyMPCError(
+            f"{option} {path}: unknown image format {path.suffix or '(no suffix)'!r}; end the "
+            f"name in one of {', '.join('.' + f for f in sorted(formats))}"
+        )
+
+
+def _add_force(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="accept an --out that is a symbolic link (a file link is replaced by the result, "
+        "a folder link is written into); device nodes, FIFOs and sockets are always refused",
+    )
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any, force: bool = False) -> None:
+    """Serialize ``obj`` as strict JSON (no NaN/inf) and write it atomically (``force``:
+    replace a symbolic link at ``path`` rather than refuse)."""
     try:
-        _write_json_atomic(path, obj)
+        _write_json_atomic(path, obj, replace_symlink=force)
     except ValueError as exc:  # NaN or inf
         raise LossyMPCError(f"cannot write {os.fspath(path)}: {exc} (NaN or inf)") from None
 
 
-def _save_atomic(path: Path, save: Callable[[Path], Any]) -> None:
+def _save_atomic(path: Path, save: Callable[[Path], Any], force: bool = False) -> None:
     """Call ``save(tmp)`` on a temporary path with the same suffix, then move it to ``path``."""
-    with atomic_path(path, suffix=path.suffix) as tmp:
+    with atomic_path(path, suffix=path.suffix, replace_symlink=force) as tmp:
         save(tmp)
 
 
@@ -112,6 +144,7 @@ def _add_sets(sub: argparse._SubParsersAction) -> None:
     _add_scenario_args(p)
     p.add_argument("--out", required=True, type=Path, metavar="FILE.json", help="sets JSON file")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="also plot the sets")
+    _add_force(p)
     p.set_defaults(func=_cmd_sets)
 
 
@@ -129,9 +162,10 @@ def _import_design() -> Callable[[Any], Any]:
 
 
 def _cmd_sets(args: argparse.Namespace) -> int:
-    _check_output_path(args.out, "--out")
+    _check_output_path(args.out, "--out", args.force)
     if args.plot is not None:
-        _check_output_path(args.plot, "--plot")
+        _check_output_path(args.plot, "--plot", args.force)
+        _check_plot_format(args.plot)
     scenario = _load(args)
     from lossympc.scenarios.quadrotor import QuadrotorScenario
 
@@ -143,9 +177,9 @@ def _cmd_sets(args: argparse.Namespace) -> int:
         )
     design_from_scenario = _import_design()
     design = design_from_scenario(scenario)
-    write_json_atomic(args.out, design.to_json_dict())
+    write_json_atomic(args.out, design.to_json_dict(), args.force)
     if args.plot is not None:
-        _save_atomic(args.plot, design.plot)
+        _save_atomic(args.plot, design.plot, args.force)
     print(design.summary())
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot is not None else ""))
     return 0
@@ -165,8 +199,14 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         "--scheduler",
         default=None,
         metavar="ADDRESS",
-        help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786",
+        help="run on an existing Dask cluster: tcp://HOST:PORT, or tls://HOST:PORT with "
+        "--tls-ca and --tls-cert (other schemes are refused)",
     )
+    for name, what in (("ca", "the cluster's CA certificate (PEM)"),
+                       ("cert", "this client's certificate (PEM)"),
+                       ("key", "this client's private key (PEM), if not in --tls-cert")):
+        p.add_argument(f"--tls-{name}", dest=f"tls_{name}", default=None, metavar="FILE",
+                       help=f"for a tls:// --scheduler: {what}")  # fmt: skip
     p.add_argument(
         "--chunk",
         type=int,
@@ -179,6 +219,7 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         action="store_true",
         help="finish an interrupted run in --out DIR without redoing finished chunks",
     )
+    _add_force(p)
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
@@ -213,26 +254,45 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
 
 def _check_run_args(args: argparse.Namespace) -> None:
     """The checks ``simulate`` and ``sweep`` share: --out, --episodes, --seed, Dask flags."""
-    _check_out_dir(args.out)
+    _check_out_dir(args.out, args.force)
+    if args.force and args.out.is_symlink():  # write into the folder the link points to
+        args.out = Path(os.path.realpath(args.out))
     if args.episodes is not None and args.episodes < 1:
         raise LossyMPCError(f"--episodes must be >= 1; got {args.episodes}")
+    from lossympc.limits import check, limits_of
+
+    if args.episodes is not None:  # before anything is built for them (issue 12)
+        check(limits_of(args.scenario, args.overrides), "episodes", "--episodes", args.episodes)
     if args.seed is not None and args.seed < 0:
         raise LossyMPCError(f"--seed must be >= 0; got {args.seed}")
     if args.workers is not None and args.workers < 1:
         raise LossyMPCError(f"--workers must be >= 1; got {args.workers}")
     if args.chunk is not None and args.chunk < 1:
         raise LossyMPCError(f"--chunk must be >= 1; got {args.chunk}")
-    if args.scheduler is not None and "://" not in args.scheduler:
-        raise LossyMPCError(
-            f"--scheduler {args.scheduler}: expected an address like tcp://HOST:PORT"
-        )
+    tls = _tls(args)
+    if args.scheduler is not None:
+        from lossympc.sim.campaign import scheduler_security
+
+        scheduler_security(args.scheduler, tls)  # the scheme and the certificate files
+    elif tls:
+        raise LossyMPCError("--tls-ca/--tls-cert/--tls-key need a tls:// --scheduler")
 
 
-def _check_out_dir(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise LossyMPCError(f"--out {out}: is a file; give a folder for the results")
-    if not out.parent.is_dir():
-        raise LossyMPCError(f"--out {out}: folder '{out.parent}' does not exist; create it first")
+def _tls(args: argparse.Namespace) -> dict[str, str]:
+    return {k: getattr(args, f"tls_{k}") for k in ("ca", "cert", "key")
+            if getattr(args, f"tls_{k}", None)}  # fmt: skip
+
+
+def _check_out_dir(out: Path, force: bool = False) -> None:
+    """``--out`` must be absent or a real folder (a link to one with ``--force``), and the
+    results it would hold regular files."""
+    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE
+
+    check_output_dir(out, "--out", follow_symlink=force)
+    if out.is_dir():
+        for name in (EPISODES_FILE, SUMMARY_FILE, "campaign.json", "risk.json", "sweep.json",
+                     "sweep.parquet"):  # fmt: skip
+            check_output_file(out / name, "--out: file")
 
 
 def _is_quadrotor_source(args: argparse.Namespace) -> bool:
@@ -258,6 +318,14 @@ def _simulate_quadrotor(args: argparse.Namespace) -> int:
             )
     if args.resume:
         raise LossyMPCError("--resume: quadrotor runs are not checkpointed; leave --resume out")
+    from lossympc.sim.campaign import MANIFEST_FILE, read_manifest
+
+    manifest = read_manifest(args.out) if args.out.is_dir() else None
+    if manifest is not None and not manifest.get("complete"):
+        raise LossyMPCError(
+            f"--out {args.out} holds an unfinished linear campaign ({MANIFEST_FILE}); finish "
+            "it with --resume or pick another --out"
+        )
     scenario = _load(args)
     episodes = args.episodes or 1
     seed = args.seed if args.seed is not None else int(scenario.seed)
@@ -283,6 +351,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from lossympc.sim.campaign import LARGE_CAMPAIGN, load_problem, run_campaign
 
     problem = load_problem(args.scenario, args.overrides)  # checks channel tables too
+    from lossympc.limits import check, limits_of
+
+    check(limits_of(args.scenario, args.overrides), "samples", "--episodes x (steps + 1)",
+          (args.episodes or 1) * (problem.scenario.steps + 1))  # fmt: skip
     _import_design()
     checkpoint = (
         args.resume
@@ -303,6 +375,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             resume=args.resume,
             checkpoint=checkpoint,
+            log=_note,
+            force=args.force,
+            tls=_tls(args),
         )
     except KeyboardInterrupt:
         hint = f"; finished chunks are saved in {out}, rerun with --resume" if checkpoint else ""
@@ -395,6 +470,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             resume=args.resume,
             plot=not args.no_plots,
             log=print,
+            force=args.force,
+            tls=_tls(args),
         )
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; finished points are saved, rerun with --resume",
@@ -426,6 +503,10 @@ def _add_risk(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--level", type=float, default=1e-3, metavar="P", help="risk level (default 1e-3)"
     )
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="limits.KEY=VALUE",
+        help="raise a work limit, e.g. limits.horizon=1000000 (see lossympc.limits)",
+    )
     p.set_defaults(func=_cmd_risk)
 
 
@@ -445,6 +526,14 @@ def _cmd_risk(args: argparse.Namespace) -> int:
     spec = ChannelSpec.parse(table, "--channel")
     if args.horizon < 1:
         raise LossyMPCError(f"--horizon must be >= 1; got {args.horizon}")
+    from lossympc.limits import check, override_limits
+
+    lim = override_limits(args.overrides)
+    check(lim, "horizon", "--horizon", args.horizon)
+    for key in ("tau", "T"):
+        value = spec.get(key)
+        if isinstance(value, int) and not isinstance(value, bool):
+            check(lim, key, f"--channel {key}", value)
     if spec.is_probabilistic and spec.tau is not None and spec.T is not None:
         tau_g, T_g = spec.tau, spec.T
         pg = violation_probability(spec, args.horizon, tau_g, T_g)
@@ -473,10 +562,7 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     out: Path = args.out
-    if out.exists() and not out.is_dir():
-        raise LossyMPCError(f"--out {out}: is a file; give a folder for the report")
-    if not out.parent.is_dir():
-        raise LossyMPCError(f"--out {out}: folder '{out.parent}' does not exist; create it first")
+    check_output_dir(out, "--out")
     from lossympc.report.reproduce import reproduce
 
     path = reproduce(out, args.only, args.quick)
@@ -488,15 +574,16 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="controller step vs raw DAQP/OSQP, episodes per second")
     p.add_argument("--out", required=True, type=Path, metavar="FILE.json")
     p.add_argument("--quick", action="store_true", help="short runs (for smoke tests)")
+    _add_force(p)
     p.set_defaults(func=_cmd_bench)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    _check_output_path(args.out, "--out")
+    _check_output_path(args.out, "--out", args.force)
     from lossympc.bench import run_bench
 
     res = run_bench(quick=args.quick)
-    write_json_atomic(args.out, res)
+    write_json_atomic(args.out, res, args.force)
     def f(v: Any) -> str:
         return "n/a" if v is None else f"{v:.1f}"
 
@@ -547,6 +634,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (LossyMPCError, ValueError, OSError) as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except RecursionError:
+        print(f"{PROG}: error: input nested too deeply (TOML tables/arrays or a --set key); "
+              "a scenario needs a few levels", file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
+    except MemoryError:
+        print(f"{PROG}: error: out of memory: an input is too large (see the limits in "
+              "lossympc.limits, --set limits.<key>=...)", file=sys.stderr)  # fmt: skip
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

@@ -29,6 +29,8 @@ def builtin_names() -> list[str]:
 def _parse_toml(text: str, source: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
+    except RecursionError:
+        raise ScenarioError(f"{source}: invalid TOML: nested too deeply") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: invalid TOML: {exc}; fix the syntax there") from None
 
@@ -77,17 +79,25 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key, sep, value = text.partition("=")
     key, value = key.strip(), value.strip()
     parts = key.split(".")
+    shown = text if len(text) <= 80 else text[:77] + "..."  # an excerpt, never all of it
     if not sep or not key or any(not p.strip() for p in parts):
         raise ScenarioError(
-            f"override '{text}': expected KEY=VALUE with a dotted key, e.g. design.N=12"
+            f"override '{shown}': expected KEY=VALUE with a dotted key, e.g. design.N=12"
+        )
+    if len(parts) > 32:
+        raise ScenarioError(
+            f"override '{shown}': key nested {len(parts)} levels deep; scenario keys have a few"
         )
     parts = [p.strip() for p in parts]
+    text = shown
     if not value:
         raise ScenarioError(
             f"override '{text}': no value after '='; give one, e.g. {key}=1.0 or {key}=\"text\""
         )
     try:
         return parts, tomllib.loads(f"v = {value}")["v"]
+    except RecursionError:
+        raise ScenarioError(f"override '{text}': value nested too deeply") from None
     except tomllib.TOMLDecodeError as exc:
         if value[0] in "[{\"'" or (value[0].isdigit() and "," in value):
             raise ScenarioError(
@@ -175,7 +185,10 @@ def load_scenario_data(
     """The scenario's TOML dict with ``overrides`` applied, not yet validated, with its
     ``source`` (name or path, for messages) and the folder relative paths start from."""
     data, source, base_dir = _read_source(os.fspath(name_or_path))
-    return apply_overrides(data, list(overrides)), source, base_dir
+    from lossympc.limits import split_limits  # sizes checked before any work (issue 12)
+
+    data, _ = split_limits(apply_overrides(data, list(overrides)), source, base_dir)
+    return data, source, base_dir
 
 
 def list_scenarios() -> list[tuple[str, str]]:
