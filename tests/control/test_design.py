@@ -144,7 +144,8 @@ def check_design_sets(d, X, U, Q, R, tube_names) -> None:
 # ------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="module")
 def searched():
-    d = design_dropout_output_feedback(A, B, C, W, V, X, U, Q, R, N, SENSOR, ACTUATOR, x0=X0)
+    d = design_dropout_output_feedback(A, B, C, W, V, X, U, Q, R, N, SENSOR, ACTUATOR, x0=X0,
+                                       gain_search="K,L")
     return d
 
 

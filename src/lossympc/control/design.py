@@ -22,7 +22,6 @@ controller, kept for comparison).
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,7 +41,7 @@ from ..sets.invariant import (
 )
 from ..sets.polytope import Polytope
 from ..sets.support import LinearSum, support
-from ..sets.template import NoInvariantSetError, default_directions
+from ..sets.template import default_directions
 
 
 class DesignError(LossyMPCError, ValueError):
@@ -287,7 +286,18 @@ def dropout_sets(
     E0=None,
     certify: bool = True,
 ) -> dict[str, InvariantSet]:
-    """O, E, S for given gains (Algorithms 1-2)."""
+    """O, E, S for given gains (Algorithms 1-2).
+
+    A (n, n), B (n, m), C (p, n): the model; K (m, n) with ``u = K x``, L (n, p) with
+    observer error map ``A + L C`` (lossympc's convention); W (n-D) and V (p-D) the
+    disturbance and noise sets; ``sensor`` / ``actuator`` the dwell bounds ``(tau, T)`` in
+    steps. ``directions`` (k, n) template normals (default: :func:`default_directions`,
+    always merged with the rows of K and ±e_i); ``rtol`` the fixed-point tolerance;
+    ``erpi_tau`` the ERPI dwell; ``E0`` an initial estimation-error set O and E must
+    cover; ``certify`` runs the LP certificates. Returns ``{"O", "E", "S"}`` as
+    :class:`InvariantSet`; raises NoInvariantSetError when a set does not exist or the
+    method does not converge.
+    """
     n = A.shape[0]
     F = default_directions(n) if directions is None else directions
     extra = np.vstack([K, np.eye(n)])
@@ -299,156 +309,153 @@ def dropout_sets(
     return {"O": O, "E": E, "S": S}
 
 
-def _tightening_score(X, U, K, E, S) -> float:
-    fx = float(np.max((support(E, X.A) + support(S, X.A)) / X.b))
-    fu = float(np.max(support(S, U.A @ K) / U.b))
-    return max(fx, fu)
+def search_gains(A, B, C, Q, R, W, V, X, U, N, sensor, actuator, **kw: Any):
+    """Choose K and L; see :func:`lossympc.control.gain_search.search_gains` (same arguments
+    and return value ``(K, L, info)``; lossympc's convention ``u = K x``, ``A + L C``)."""
+    from .gain_search import search_gains as _search
+
+    return _search(A, B, C, Q, R, W, V, X, U, N, sensor, actuator, **kw)
 
 
-def search_gains(
-    A,
-    B,
-    C,
-    Q,
-    R,
-    W,
-    V,
-    X,
-    U,
-    N,
-    sensor,
-    actuator,
-    *,
-    x0=None,
-    K=None,
-    L=None,
-    erpi_tau=1,
-    rK_grid=None,
-    rL_grid=None,
-) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Choose K = dlqr(A, B, Q, r_K R) and L = dual LQR(A, C, I, r_L I) over a grid of
-    (r_K, r_L), keeping the pair whose tightening (largest fraction of a constraint
-    used by E ⊕ S or K S) is smallest among those for which x0 is OCP-feasible.
-    A given K or L is kept fixed."""
-    t0 = time.perf_counter()
-    n, p = A.shape[0], C.shape[0]
-    rK_grid = [1.0] if K is not None else (rK_grid or [1e-3, 1e-2, 1e-1, 1.0])
-    rL_grid = [1.0] if L is not None else (rL_grid or list(np.logspace(0, 4, 5)))
-    F = default_directions(n, 24) if n == 2 else None
-    best = None
-    table = []
-    for rK in rK_grid:
-        Kc = K if K is not None else dlqr(A, B, Q, rK * R)[0]
-        for rL in rL_grid:
-            Lc = L if L is not None else dual_gain(A, C, np.eye(n), rL * np.eye(p))
-            row = {"r_K": float(rK), "r_L": float(rL)}
-            try:
-                sets = dropout_sets(
-                    A,
-                    B,
-                    C,
-                    Kc,
-                    Lc,
-                    W,
-                    V,
-                    sensor,
-                    actuator,
-                    directions=F,
-                    rtol=1e-6,
-                    erpi_tau=erpi_tau,
-                    certify=False,
-                )
-            except NoInvariantSetError as exc:
-                row["error"] = str(exc)
-                table.append(row)
-                continue
-            score = _tightening_score(X, U, Kc, sets["E"].set, sets["S"].set)
-            row["tightening"] = score
-            feas = None
-            if score < 1 and x0 is not None:
-                feas = _x0_feasible(A, B, Kc, Q, R, N, X, U, sets, x0)
-            row["x0_feasible"] = feas
-            table.append(row)
-            key = (0 if (feas or x0 is None) and score < 1 else 1, score)
-            if best is None or key < best[0]:
-                best = (key, Kc, Lc, row)
-    if best is None:
-        raise DesignError("gain search: no candidate gains give invariant sets; give K and L")
-    info = {
-        "evaluations": len(table),
-        "seconds": time.perf_counter() - t0,
-        "chosen": {k: _jsonable(best[3][k]) for k in ("r_K", "r_L", "tightening", "x0_feasible")},
-        "candidates": table,
-        "parametrization": "K = dlqr(A, B, Q, r_K R); L = dual dlqr(A', C', I, r_L I)'",
-    }
-    return best[1], best[2], info
+GAIN_CONVENTIONS = ("lossympc", "python-control")
 
 
-def _x0_feasible(A, B, K, Q, R, N, X, U, sets, x0) -> bool:
-    E, S = sets["E"].set, sets["S"].set
-    Xb = tighten(X, E, S)
-    Ub = tighten(U, LinearSum([(K, S)]))
+def _convention(K: Any, L: Any, gain_convention: str) -> tuple[Any, Any]:
+    """Given gains in lossympc's sign (u = K x, A + L C); python-control's are negated."""
+    if gain_convention not in GAIN_CONVENTIONS:
+        raise DesignError(
+            f"gain_convention must be one of {', '.join(GAIN_CONVENTIONS)}, got"
+            f" {gain_convention!r}"
+        )
+    if gain_convention == "python-control":
+        K = None if K is None else -np.atleast_2d(np.asarray(K, float))
+        L = None if L is None else -np.asarray(L, float)
+    return K, L
+
+
+def _bounds(channel: Any, which: str) -> tuple[int, int]:
+    """``(tau, T)`` from a tuple, an object with ``.design_bounds`` or a channel table."""
+    if channel is None:
+        return (1, 0)
+    if isinstance(channel, dict):
+        return channel_bounds(channel, which)
+    if hasattr(channel, "design_bounds"):
+        b = channel.design_bounds
+        if b is None:
+            raise DesignError(
+                f"{which} channel {channel!r} guarantees no dropout bounds; give design bounds"
+                " (tau, T) for it"
+            )
+        return int(b[0]), int(b[1])
     try:
-        Xf = max_positively_invariant(A + B @ K, Xb & Polytope(Ub.A @ K, Ub.b)).set
-    except NoInvariantSetError:
-        return False
-    return ocp_feasible(A, B, N, Xb, Ub, Xf, np.asarray(x0, float), S)[0]
+        tau, T = channel
+        if int(tau) != tau or int(T) != T:
+            raise ValueError
+        return int(tau), int(T)
+    except (TypeError, ValueError):
+        raise DesignError(
+            f"{which}: expected the dwell bounds (tau, T) as two integers, a channel table such"
+            f' as {{"model": "bounded", "tau": 2, "T": 3}} or a channel object with'
+            f" .design_bounds; got {channel!r}"
+        ) from None
 
 
 def design_dropout_output_feedback(
-    A,
-    B,
-    C,
-    W,
-    V,
-    X,
-    U,
-    Q,
-    R,
-    N,
-    sensor,
-    actuator,
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    W: Any,
+    V: Any,
+    X: Polytope,
+    U: Polytope,
+    Q: np.ndarray,
+    R: np.ndarray,
+    N: int,
+    sensor: Any,
+    actuator: Any,
     *,
-    K=None,
-    L=None,
-    x0=None,
-    e0=None,
+    K: np.ndarray | None = None,
+    L: np.ndarray | None = None,
+    x0: np.ndarray | None = None,
+    e0: np.ndarray | None = None,
     erpi_tau: int = 1,
-    E0=None,
+    E0: Any | None = None,
+    gain_search: str | None = None,
+    gain_convention: str = "lossympc",
+    workers: int | None = None,
 ) -> Design:
-    """Section 2.4 design (see the module docstring); gains searched when not given."""
+    """Section 2.4 design: gains, O, E, S, X̄, Ū, X_f and P (see the module docstring).
+
+    Parameters
+    ----------
+    A : (n, n) discrete-time state matrix, ``x+ = A x + B u + w``.
+    B : (n, m) input matrix.
+    C : (p, n) output matrix, ``y = C x + v``.
+    W : n-D disturbance set (Polytope, Zonotope or LinearSum), in state units.
+    V : p-D measurement-noise set, in output units.
+    X, U : state (n-D) and input (m-D) constraint polytopes ``{z : A z <= b}``.
+    Q, R : (n, n) PSD and (m, m) PD stage-cost weights; ``P`` solves (2.42) for them.
+    N : prediction horizon (steps).
+    sensor, actuator : dwell bounds of the S-C and C-A links, ``(tau, T)`` = (shortest run of
+        deliveries, longest run of losses) in steps; or a channel table (``{"model":
+        "bounded", "tau": 2, "T": 3}``), or an object with ``.design_bounds`` (ChannelSpec).
+    K : (m, n) state-feedback gain, ``u = K x`` (``A + B K`` Schur); None: chosen.
+    L : (n, p) observer gain, ``x̂+ = A x̂ + B u + L (C x̂ - y)`` so the error map is
+        ``A + L C``; None: chosen.
+    x0 : (n,) initial state; the OCP starts from ``x̂_0 = x0 - e0``. None: not checked.
+    e0 : (n,) initial estimation error ``x0 - x̂_0``; E0 defaults to the point {e0}.
+    erpi_tau : ERPI dwell (1 is sound for the re-optimizing controller; 2 = Algorithm 2 as
+        printed, see docs/decisions.md).
+    E0 : initial estimation-error set (n-D) that O and E must cover, or None.
+    gain_search : which gains the search chooses when not given: "L" (default: K =
+        dlqr(A, B, Q, R) with the user's Q and R, L searched), "K,L" (K = dlqr(Q, r_K R)
+        searched too) or "none" (K = dlqr(Q, R), L the dual LQR weighted by W and V). Given
+        K / L are always kept.
+    gain_convention : "lossympc" (u = K x, A + L C) or "python-control" (u = -K x,
+        A - L C as returned by ``control.dlqr`` / ``control.dlqe``): given K, L are negated.
+    workers : processes for the gain search (None: decided from the measured cost).
+
+    Returns
+    -------
+    Design with ``sets`` O, E, S, X_f (each certified by LP), ``info["gain_search"]`` when a
+    search ran, ``info["tightening"]``, ``info["x0_feasible"]``.
+
+    Raises
+    ------
+    DesignError
+        Bad gains (shape, not stabilizing, with a sign hint), no design for the data
+        (naming the set and constraint that fail), bad channel arguments.
+    """
     A, B, C = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C))
+    sensor, actuator = _bounds(sensor, "sensor"), _bounds(actuator, "actuator")
+    K, L = _convention(K, L, gain_convention)
     info: dict[str, Any] = {
         "sensor_bounds": list(sensor),
         "actuator_bounds": list(actuator),
         "erpi_tau": erpi_tau,
     }
     xhat0 = None if x0 is None else np.asarray(x0, float) - (0 if e0 is None else np.asarray(e0))
+    if e0 is not None and E0 is None:
+        E0 = Polytope.from_point(np.asarray(e0, dtype=float))
+    sets = None
+    if K is not None:
+        K = np.atleast_2d(np.asarray(K, dtype=float))
+        _check_gains(A, B, None, K, None)
+    if L is not None:
+        L = np.asarray(L, dtype=float)
+        _check_L(A, C, L)
     if K is None or L is None:
-        K, L, info["gain_search"] = search_gains(
-            A,
-            B,
-            C,
-            Q,
-            R,
-            W,
-            V,
-            X,
-            U,
-            N,
-            sensor,
-            actuator,
-            x0=xhat0,
-            K=K,
-            L=L,
-            erpi_tau=erpi_tau,
+        K, L, g = search_gains(
+            A, B, C, Q, R, W, V, X, U, N, sensor, actuator, x0=xhat0, K=K, L=L,
+            erpi_tau=erpi_tau, E0=E0, mode=gain_search, workers=workers,
         )
+        sets = g.pop("sets")
+        info["gain_search"] = g
     K = np.atleast_2d(np.asarray(K, dtype=float))
     L = np.asarray(L, dtype=float).reshape(A.shape[0], C.shape[0])
     _check_gains(A, B, C, K, L)
-    if e0 is not None and E0 is None:
-        E0 = Polytope.from_point(np.asarray(e0, dtype=float))
-    sets = dropout_sets(A, B, C, K, L, W, V, sensor, actuator, erpi_tau=erpi_tau, E0=E0)
+    if sets is None:  # the search's sets are these very sets (same call)
+        sets = dropout_sets(A, B, C, K, L, W, V, sensor, actuator, erpi_tau=erpi_tau, E0=E0)
     E, S = sets["E"].set, sets["S"].set
     KS = LinearSum([(K, S)])
     info["tightening"] = _assumption3(X, U, {"E": E, "S": S}, KS, "E ⊕ S")
@@ -476,25 +483,62 @@ def _finish(scheme, A, B, K, L, C, Q, R, N, X, U, X_bar, U_bar, sets, info, x_in
     return Design(scheme, A, B, K, P, N, X_bar, U_bar, Xf.set, sets, L, C, X, U, info)
 
 
+_SIGN_HINT = (
+    "; this looks like a gain in python-control's convention (u = -K x, observer A - L C):"
+    " negate it or use gain_convention='python-control'"
+)
+
+
 def _check_gains(A, B, C, K, L) -> None:
+    """Shapes and stability of given gains (lossympc: ``A + B K``, ``A + L C`` Schur)."""
     if K.shape != (B.shape[1], A.shape[0]):
-        raise DesignError(f"K must be {B.shape[1]}x{A.shape[0]}, got {K.shape[0]}x{K.shape[1]}")
+        raise DesignError(
+            f"K must be {B.shape[1]}x{A.shape[0]} (m x n, u = K x), got {K.shape[0]}x{K.shape[1]}"
+        )
     rk = spectral_radius(A + B @ K)
     if rk >= 1:
-        raise DesignError(f"K does not stabilize: spectral radius of A + B K is {rk:.4f} >= 1")
+        hint = _SIGN_HINT.replace("a gain", "K") if spectral_radius(A - B @ K) < 1 else ""
+        raise DesignError(
+            f"K does not stabilize: spectral radius of A + B K is {rk:.4f} >= 1 (lossympc uses"
+            f" u = K x){hint}"
+        )
     if L is not None and C is not None:
-        rl = spectral_radius(A + L @ C)
-        if rl >= 1:
-            raise DesignError(
-                f"L does not stabilize the observer: spectral radius of A + L C is {rl:.4f}"
-                " >= 1 (lossympc uses A1 = A + L C, so L is minus the textbook gain)"
-            )
+        _check_L(A, C, L)
+
+
+def _check_L(A: np.ndarray, C: np.ndarray, L: np.ndarray) -> None:
+    n, p = A.shape[0], C.shape[0]
+    if L.size != n * p or (L.ndim == 2 and L.shape != (n, p)):
+        raise DesignError(f"L must be {n}x{p} (n x p, observer A + L C), got shape {L.shape}")
+    L = L.reshape(n, p)
+    rl = spectral_radius(A + L @ C)
+    if rl >= 1:
+        hint = _SIGN_HINT.replace("a gain", "L") if spectral_radius(A - L @ C) < 1 else ""
+        raise DesignError(
+            f"L does not stabilize the observer: spectral radius of A + L C is {rl:.4f}"
+            f" >= 1 (lossympc uses A1 = A + L C, so L is minus the textbook gain){hint}"
+        )
 
 
 # ---------------------------------------------------------- other schemes
-def design_tube(A, B, W, X, U, Q, R, N, *, K=None, x0=None, eps=1e-3) -> Design:
-    """Tube MPC (3.23)-(3.26): Z the ε-mRPI set of Φ_K, X̄ = X ⊖ Z, Ū = U ⊖ K Z."""
+def design_tube(A, B, W, X, U, Q, R, N, *, K=None, x0=None, eps=1e-3,
+                gain_convention: str = "lossympc") -> Design:
+    """Tube MPC (3.23)-(3.26): Z the ε-mRPI set of Φ_K, X̄ = X ⊖ Z, Ū = U ⊖ K Z.
+
+    Parameters
+    ----------
+    A (n, n), B (n, m) : discrete-time model ``x+ = A x + B u + w``.
+    W : n-D disturbance set; X, U : constraint polytopes (n-D, m-D).
+    Q (n, n), R (m, m) : stage-cost weights; K defaults to ``dlqr(A, B, Q, R)``.
+    N : horizon (steps). K : (m, n), ``u = K x`` (lossympc) or ``u = -K x`` with
+    ``gain_convention="python-control"``. x0 : (n,) initial state or None.
+    eps : relative accuracy of the ε-mRPI outer approximation Z.
+
+    Returns a Design with sets Z and X_f (certified); raises DesignError when Assumption 3
+    (Z ⊂ X, K Z ⊂ U) fails or K does not stabilize.
+    """
     A, B = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B))
+    K, _ = _convention(K, None, gain_convention)
     K = dlqr(A, B, Q, R)[0] if K is None else np.atleast_2d(np.asarray(K, float))
     _check_gains(A, B, None, K, None)
     n = A.shape[0]
@@ -512,27 +556,38 @@ def design_tube(A, B, W, X, U, Q, R, N, *, K=None, x0=None, eps=1e-3) -> Design:
 
 
 def design_output_feedback_tube(A, B, C, W, V, X, U, Q, R, N, *, K=None, L=None, x0=None,
-                                e0=None, E0=None) -> Design:
+                                e0=None, E0=None, gain_search: str | None = None,
+                                gain_convention: str = "lossympc",
+                                workers: int | None = None) -> Design:
     """Mayne et al. 2006 (Group B): no S-C loss, no dropout compensation.
 
     E is the RPI set of ``e+ = (A + L C) e + w + L v`` containing the initial error
     (e0 / E0), S the RPI set of ``ẽ+ = Φ_K ẽ + d`` with ``D = -L C E ⊕ -L V``: the
     same engine as Algorithms 1-2 with dwell bounds (1, 0) (every packet arrives).
+    Parameters, shapes, units, sign convention and the gain search are those of
+    :func:`design_dropout_output_feedback` (without the channel bounds).
     """
     A, B, C = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C))
     n, p = A.shape[0], C.shape[0]
+    K, L = _convention(K, L, gain_convention)
     info: dict[str, Any] = {}
     xhat0 = None if x0 is None else np.asarray(x0, float) - (0 if e0 is None else np.asarray(e0))
+    if e0 is not None and E0 is None:
+        E0 = Polytope.from_point(np.asarray(e0, dtype=float))
+    sets = None
     if K is None or L is None:
-        K, L, info["gain_search"] = search_gains(
-            A, B, C, Q, R, W, V, X, U, N, (1, 0), (1, 0), x0=xhat0, K=K, L=L
+        K, L, g = search_gains(
+            A, B, C, Q, R, W, V, X, U, N, (1, 0), (1, 0), x0=xhat0, K=K, L=L, E0=E0,
+            mode=gain_search, workers=workers,
         )
+        sets = g.pop("sets")
+        info["gain_search"] = g
     K = np.atleast_2d(np.asarray(K, float))
     L = np.asarray(L, float).reshape(n, p)
     _check_gains(A, B, C, K, L)
-    if e0 is not None and E0 is None:
-        E0 = Polytope.from_point(np.asarray(e0, dtype=float))
-    sets = dropout_sets(A, B, C, K, L, W, V, (1, 0), (1, 0), E0=E0)
+    if sets is None:
+        sets = dropout_sets(A, B, C, K, L, W, V, (1, 0), (1, 0), E0=E0)
+    sets = dict(sets)
     sets.pop("O")
     E, S = sets["E"].set, sets["S"].set
     KS = LinearSum([(K, S)])
@@ -543,9 +598,16 @@ def design_output_feedback_tube(A, B, C, W, V, X, U, Q, R, N, *, K=None, L=None,
                    sets, info, xhat0, S)
 
 
-def design_nominal(A, B, X, U, Q, R, N, *, K=None, x0=None) -> Design:
-    """Conventional MPC (3.19): no tightening; terminal set and cost from the LQR gain."""
+def design_nominal(A, B, X, U, Q, R, N, *, K=None, x0=None,
+                   gain_convention: str = "lossympc") -> Design:
+    """Conventional MPC (3.19): no tightening; terminal set and cost from the LQR gain.
+
+    A (n, n), B (n, m), X, U constraint polytopes, Q (n, n), R (m, m), N steps; K (m, n)
+    defaults to ``dlqr(A, B, Q, R)`` (``u = K x``; python-control's ``u = -K x`` via
+    ``gain_convention="python-control"``); x0 (n,) or None.
+    """
     A, B = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B))
+    K, _ = _convention(K, None, gain_convention)
     K = dlqr(A, B, Q, R)[0] if K is None else np.atleast_2d(np.asarray(K, float))
     _check_gains(A, B, None, K, None)
     x_init = None if x0 is None else np.asarray(x0, float)
@@ -571,8 +633,32 @@ def channel_bounds(spec: dict | None, which: str) -> tuple[int, int]:
     )
 
 
+def scenario_gain_search(sc: Any) -> str | None:
+    """The scenario's ``design.gain_search`` ("none", "L", "K,L"), read leniently: an
+    attribute of the scenario, else the raw TOML table; None when absent (default "L")."""
+    mode = getattr(sc, "gain_search", None)
+    if mode is None:
+        raw = getattr(sc, "raw", None) or {}
+        design = raw.get("design", {}) if isinstance(raw, dict) else {}
+        mode = design.get("gain_search") if isinstance(design, dict) else None
+    if mode is None:
+        return None
+    from .gain_search import normalize_mode
+
+    try:
+        return normalize_mode(mode)
+    except ValueError as exc:
+        raise DesignError(f"design.gain_search: {exc}") from None
+
+
 def design_from_scenario(sc: Any) -> Design:
-    """Run the design of ``sc.scheme`` with the scenario's data."""
+    """Run the design of ``sc.scheme`` with the scenario's data (a :class:`Scenario`).
+
+    Gains: ``design.K`` / ``design.L`` when given (lossympc's convention), L from
+    ``design.Qo`` / ``Ro`` when given, otherwise chosen as ``design.gain_search`` says
+    (default "L": K = dlqr(A, B, Q, R), L searched; see :func:`design_dropout_output_feedback`).
+    """
+    mode = scenario_gain_search(sc)
     sets = sc.sets
     d = dict(
         Q=sc.Q,
@@ -606,6 +692,7 @@ def design_from_scenario(sc: Any) -> Design:
             e0=getattr(sc, "e0", None),
             erpi_tau=int(getattr(sc, "erpi_tau", None) or 1),
             E0=sets.get("E0"),
+            gain_search=mode,
         )
     if scheme == "tube":
         return design_tube(
@@ -627,6 +714,7 @@ def design_from_scenario(sc: Any) -> Design:
             L=L,
             x0=x0,
             e0=getattr(sc, "e0", None),
+            gain_search=mode,
         )
     if scheme == "nominal":
         return design_nominal(
