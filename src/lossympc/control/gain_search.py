@@ -407,7 +407,10 @@ def search_gains(
     from .design import DesignError
 
     t0 = time.perf_counter()
-    mode = normalize_mode(mode)
+    try:
+        mode = normalize_mode(mode)
+    except ValueError as exc:
+        raise DesignError(str(exc)) from None
     A = np.atleast_2d(np.asarray(A, float))
     B = np.asarray(B, float).reshape(A.shape[0], -1)
     C = np.atleast_2d(np.asarray(C, float))
