@@ -12,7 +12,10 @@ Parametrization (lossympc's convention: ``u = K x``, observer ``A + L C``):
   ``Σ_w``, ``Σ_v`` are the squared half-widths of W and V (so ``r_L = 1`` weighs the
   disturbances as given, ``r_L -> 0`` is a fast observer, ``r_L -> ∞`` a slow one; the
   grid spans ``r_L = 1e-6 … 1e8``, ``r_K = 1e-4 … 1e3``, walked from 1 outwards, so only
-  a few points are evaluated), or a gain placing the poles of ``A + L C`` at radius ρ.
+  a few points are evaluated), or a gain placing the poles of ``A + L C`` at radius ρ
+  (0.1 … 0.8, walked from 0.5 when no LQR observer gives the sets: for an unstable plant
+  with dropouts the LQR observer only mirrors the unstable poles, which may not be fast
+  enough for the dropout phases ``A^b (A + L C)`` to contract).
 
 Search order (a coordinate line search in log r): L along its line with ``K = dlqr(Q, R)``
 (from r_L = 1 both ways at once while the candidates do not get worse); for the full search
@@ -46,7 +49,7 @@ GAIN_SEARCH_MODES = ("none", "L", "K,L")
 #: default grids
 RK_GRID = tuple(float(x) for x in np.logspace(-4, 3, 8))
 RL_GRID = tuple(float(x) for x in np.logspace(-6, 8, 15))
-RHO_GRID = (0.2, 0.5)
+RHO_GRID = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 
 _STAGES = ("sets", "assumption 3", "X_f", "x0", "ok")
 
@@ -118,9 +121,9 @@ def observer_lqr(A: np.ndarray, C: np.ndarray, Sw: np.ndarray, Sv: np.ndarray,
 
 def observer_poles(A: np.ndarray, C: np.ndarray, rho: float) -> np.ndarray:
     """L placing the eigenvalues of ``A + L C`` at distinct real points of radius <= ρ
-    (ρ, 0.9ρ, …); lossympc's sign, shape (n, p). Raises ValueError if placement fails."""
+    (ρ down to 0.9ρ); lossympc's sign, shape (n, p). Raises ValueError if placement fails."""
     n = A.shape[0]
-    poles = rho * np.linspace(1.0, 0.55, n) if n > 1 else np.array([rho])
+    poles = rho * np.linspace(1.0, 0.9, n) if n > 1 else np.array([rho])
     res = place_poles(A.T, C.T, poles)
     return -res.gain_matrix.T
 
@@ -239,6 +242,18 @@ def _walk_key(row: dict) -> tuple:
     return (group, row.get("tightening", np.inf))
 
 
+def _keep_walking(new: dict, prev: dict, min_gain: float = 0.01) -> bool:
+    """Walk on while the next candidate is better by at least ``min_gain`` (relative
+    tightening) or reaches a later stage; candidates without sets (cheap: their maps are
+    rejected before any set work) do not stop the walk."""
+    kn, kp = _walk_key(new), _walk_key(prev)
+    if kn[0] != kp[0]:
+        return kn[0] < kp[0]
+    if not np.isfinite(kn[1]) or not np.isfinite(kp[1]):
+        return True
+    return kn[1] <= kp[1] * (1.0 - min_gain)
+
+
 class _Search:
     def __init__(self, pb: _Problem, workers: int | None) -> None:
         self.pb, self.workers = pb, workers
@@ -275,22 +290,21 @@ class _Search:
 
     def line(self, make: Any, size: int, center: int) -> int:
         """Line search over a 1-D grid of candidates ``make(i)``, i = 0..size-1: evaluate
-        the centre and its neighbours, then walk each way while the candidates do not get
-        worse (both ways at once, one candidate each: a batch of two for the pool).
+        the centre and its neighbours, then walk each way while the candidates improve by 1 %
+        or more (both ways at once, one candidate each: a batch of two for the pool).
         Returns the index of the best candidate on the line."""
         idx = [i for i in (center - 1, center, center + 1) if 0 <= i < size]
         rows = dict(zip(idx, self.evaluate([make(i) for i in idx]), strict=True))
         ends = {-1: min(idx), +1: max(idx)}
-        active = {d for d in (-1, 1)
-                  if 0 <= ends[d] + d < size and _walk_key(rows[ends[d]])
-                  <= _walk_key(rows[ends[d] - d] if ends[d] != center else rows[center])}
+        active = {d for d in (-1, 1) if 0 <= ends[d] + d < size and ends[d] != center
+                  and _keep_walking(rows[ends[d]], rows[center])}
         while active:
             nxt = {d: ends[d] + d for d in sorted(active)}
             for d, r in zip(nxt, self.evaluate([make(i) for i in nxt.values()]), strict=True):
                 rows[nxt[d]] = r
             for d, i in nxt.items():
                 ends[d] = i
-                if not (0 <= i + d < size and _walk_key(rows[i]) <= _walk_key(rows[i - d])):
+                if not (0 <= i + d < size and _keep_walking(rows[i], rows[i - d])):
                     active.discard(d)
         return min(rows, key=lambda i: _walk_key(rows[i]))
 
@@ -461,12 +475,20 @@ def search_gains(
     li = int(np.argmin([abs(np.log(lc[0]["r_L"])) if "r_L" in lc[0] else 0.0 for lc in lqr_L]))
     # 1) L along its line with K = dlqr(Q, R); 2) K along its line; 3) L again with that K
     li = s.line(lambda i: mk(kcs[ki], lqr_L[i]), len(lqr_L), li)
+    if rho_L and _walk_key(s.evaluate([mk(kcs[ki], lqr_L[li])])[0])[0] > 0:
+        # no LQR observer gives the sets and Assumption 3 (an unstable plant with dropouts:
+        # LQR only mirrors unstable poles): walk the pole radius from 0.5 as well
+        ri = s.line(lambda i: mk(kcs[ki], rho_L[i]), len(rho_L), len(rho_L) // 2)
+        if _walk_key(s.evaluate([mk(kcs[ki], rho_L[ri])])[0]) < _walk_key(
+                s.evaluate([mk(kcs[ki], lqr_L[li])])[0]):
+            lqr_L, li = rho_L, ri  # K and the refinement then use the pole-radius line
     if len(kcs) > 1:
         ki = s.line(lambda i: mk(kcs[i], lqr_L[li]), len(kcs), ki)
         li = s.line(lambda i: mk(kcs[ki], lqr_L[i]), len(lqr_L), li)
     best = s.resolve()
     if best is None:  # 4) the rest of both lines, pole placement included
-        s.evaluate([mk(kcs[ki], lc) for lc in lqr_L + rho_L] + [mk(kc, lqr_L[li]) for kc in kcs])
+        rest = [lc for lc in l_cands if not any(lc is m for m in lqr_L)]
+        s.evaluate([mk(kcs[ki], lc) for lc in lqr_L + rest] + [mk(kc, lqr_L[li]) for kc in kcs])
         best = s.resolve()
     for row in s.table:
         if row["stage"] == "X_f" and "x0_feasible" not in row and "error" not in row:
