@@ -242,7 +242,7 @@ def _walk_key(row: dict) -> tuple:
     return (group, row.get("tightening", np.inf))
 
 
-def _keep_walking(new: dict, prev: dict, min_gain: float = 0.01) -> bool:
+def _keep_walking(new: dict, prev: dict, min_gain: float = 1e-3) -> bool:
     """Walk on while the next candidate is better by at least ``min_gain`` (relative
     tightening) or reaches a later stage; candidates without sets (cheap: their maps are
     rejected before any set work) do not stop the walk."""
@@ -290,7 +290,7 @@ class _Search:
 
     def line(self, make: Any, size: int, center: int) -> int:
         """Line search over a 1-D grid of candidates ``make(i)``, i = 0..size-1: evaluate
-        the centre and its neighbours, then walk each way while the candidates improve by 1 %
+        the centre and its neighbours, then walk each way while the candidates improve by 0.1 %
         or more (both ways at once, one candidate each: a batch of two for the pool).
         Returns the index of the best candidate on the line."""
         idx = [i for i in (center - 1, center, center + 1) if 0 <= i < size]
