@@ -6,7 +6,8 @@ Cases (lossympc's convention u = K x, observer A + L C):
 * ``3-state``: an unstable position mode behind a first-order actuator lag (coupled,
   non-normal), (1, 1) on both links; and the same plant with the sensor in other units
   (gain 0.01), where the old grid's observers are all slow;
-* ``cart-pole``: linearized cart-pole (4 states, outputs x and θ), (1, 2) on both links.
+* ``cart-pole``: linearized cart-pole (4 states, outputs x and θ), (1, 2) on both links,
+  W = V = ±2e-5 (the Done-when test of tests/control/test_design_coupled.py).
 
 "old" is the grid search of lossympc before issue 8 (K = dlqr(Q, r_K R), r_K in {1e-3..1};
 L = dual dlqr(A', C', I, r_L I)', r_L in {1..1e4}; uncertified sets on 24 directions in
@@ -100,11 +101,11 @@ def cart_pole() -> dict:
     E = sla.expm(np.block([[Ac, Bc], [np.zeros((1, 5))]]) * 0.05)
     return dict(A=E[:4, :4], B=E[:4, 4:], C=np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]]),
                 Q=np.diag([10.0, 1, 10, 1]), R=np.array([[1e-3]]),
-                W=Polytope.from_box([-1e-3] * 4, [1e-3] * 4),
-                V=Polytope.from_box([-1e-3] * 2, [1e-3] * 2),
+                W=Polytope.from_box([-2e-5] * 4, [2e-5] * 4),
+                V=Polytope.from_box([-2e-5] * 2, [2e-5] * 2),
                 X=Polytope.from_box([-1, -2, -0.4, -3], [1, 2, 0.4, 3]),
                 U=Polytope.from_box([-10], [10]), N=10, sensor=(1, 2), actuator=(1, 2),
-                x0=np.array([0.1, 0, 0.05, 0]))
+                x0=np.array([0.05, 0, 0.02, 0]))
 
 
 CASES = {"thesis-ch2": thesis_ch2, "3-state": three_state,
