@@ -60,6 +60,7 @@ class Scenario:
     raw: dict[str, Any]
     source: str
     erpi_tau: int | None = None
+    gain_search: str | None = None
     dt: float | None = None
 
     @property

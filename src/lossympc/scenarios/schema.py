@@ -188,6 +188,14 @@ SCHEMA: Mapping[str, Key] = MappingProxyType(
                 "Ro": Key("matrix", False, "Ro = [[...]] (p x p)", shape=("p", "p"),
                           prop="pd", schemes=_OF, default_text="identity (with Qo)",
                           meaning="observer output weight of the dual Riccati equation"),
+                "gain_search": Key("choice", False, 'gain_search = "L"',
+                                   choices=("none", "L", "K,L"), default="L",
+                                   schemes=_OF,
+                                   meaning="which gains the design searches when they are "
+                                   "not given: \"L\" keeps K = dlqr(A, B, Q, R) with the "
+                                   "user's R and searches the observer; \"K,L\" also scales "
+                                   "R; \"none\" searches nothing (K and L must then be given, "
+                                   "or Qo/Ro for L); a given K, L, Qo/Ro always wins"),
                 "erpi_tau": Key("int", False, "erpi_tau = 1", minimum=1, default=1,
                                 units="steps", schemes=_DROP,
                                 meaning="dwell time of Algorithm 2 for the ERPI set S; 1 is "
@@ -726,4 +734,5 @@ def parse_scenario(
         raw=raw,
         source=source,
         erpi_tau=design.get("erpi_tau"),
+        gain_search=design.get("gain_search"),
     )
