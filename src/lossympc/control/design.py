@@ -527,15 +527,35 @@ def design_tube(A, B, W, X, U, Q, R, N, *, K=None, x0=None, eps=1e-3,
 
     Parameters
     ----------
-    A (n, n), B (n, m) : discrete-time model ``x+ = A x + B u + w``.
-    W : n-D disturbance set; X, U : constraint polytopes (n-D, m-D).
-    Q (n, n), R (m, m) : stage-cost weights; K defaults to ``dlqr(A, B, Q, R)``.
-    N : horizon (steps). K : (m, n), ``u = K x`` (lossympc) or ``u = -K x`` with
-    ``gain_convention="python-control"``. x0 : (n,) initial state or None.
-    eps : relative accuracy of the ε-mRPI outer approximation Z.
+    A, B : (n, n), (n, m) arrays
+        Discrete-time model ``x+ = A x + B u + w``.
+    W : set
+        n-D disturbance set (Polytope, Zonotope or anything with a support function).
+    X, U : Polytope
+        State (n-D) and input (m-D) constraint sets.
+    Q, R : (n, n), (m, m) arrays
+        Stage-cost weights; K defaults to ``dlqr(A, B, Q, R)``.
+    N : int
+        Horizon (steps).
+    K : (m, n) array, optional
+        Feedback gain, ``u = K x`` (lossympc) or ``u = -K x`` with
+        ``gain_convention="python-control"``.
+    x0 : (n,) array, optional
+        Initial state, checked for OCP feasibility.
+    eps : float
+        Relative accuracy of the ε-mRPI outer approximation Z.
+    gain_convention : str
+        ``"lossympc"`` or ``"python-control"``.
 
-    Returns a Design with sets Z and X_f (certified); raises DesignError when Assumption 3
-    (Z ⊂ X, K Z ⊂ U) fails or K does not stabilize.
+    Returns
+    -------
+    Design
+        With sets Z and X_f, each certified by LP.
+
+    Raises
+    ------
+    DesignError
+        When Assumption 3 (Z ⊂ X, K Z ⊂ U) fails or K does not stabilize.
     """
     A, B = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B))
     K, _ = _convention(K, None, gain_convention)
