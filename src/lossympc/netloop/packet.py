@@ -48,6 +48,7 @@ import hmac
 import os
 import stat
 import struct
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,6 +78,7 @@ __all__ = [
     "encode_control",
     "encode_plant",
     "load_key",
+    "start_seq",
 ]
 
 MAGIC = b"LM"
@@ -222,6 +224,12 @@ def encode_control(
         _DIMS.pack(xN.size, u0.size, ubar.shape[0]) + u0.tobytes() + ubar.tobytes() + xN.tobytes()
     )
     return _seal(key, _header(CTRL, session, seq, step, t, len(payload)) + payload)
+
+
+def start_seq() -> int:
+    """First sequence number of a sender: its clock in ms modulo 2^31, so a restarted sender
+    continues above its predecessor's numbers (while it sent fewer than 1000 packets/s)."""
+    return int(time.time() * 1000) % (1 << 31)
 
 
 class ReplayWindow:

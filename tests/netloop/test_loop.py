@@ -1,0 +1,104 @@
+"""The closed loop over UDP on 127.0.0.1: the logged run against the simulator and the
+design's guarantees."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+from conftest import first_anomaly
+
+from lossympc.netloop.check import bound_breaks
+from lossympc.network.channels import respects_bounds
+from lossympc.sim.linear import EpisodeRunner
+
+
+def _breaks_explained(breaks, log, reach: int) -> bool:
+    """Every step that broke a pattern's bounds is within ``reach`` steps of a late packet
+    or a deadline miss (the machine was loaded), not a break the link model made."""
+    anomalies = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"])
+    return all(anomalies.size and np.abs(anomalies - k).min() <= reach for k in breaks)
+
+
+def test_thesis_ch2_500_steps_bounded_links(thesis, loop_factory, tmp_path):
+    """thesis-ch2, 500 steps at 20 ms, bounded (2, 3) on both links: the guarantees hold on
+    the log; the run is the simulated episode until the first late packet (on an idle
+    machine: all of it)."""
+    sc, d = thesis
+    log, checks = loop_factory(sc, d).run(500, seed=3)
+    assert log.steps == 500 and not log.interrupted
+    assert log.extra["controller_record"].all()
+    assert checks["state"]["ok"] and checks["input"]["ok"]
+    assert checks["error_in_E"]["ok"], checks["error_in_E"]
+    assert checks["dev_in_S_buffered"]["ok"] and checks["dev_in_S_buffered"]["checked"] > 50
+    assert checks["sc_pattern"]["ok"] and checks["sc_pattern"]["bounds"] == [2, 3]
+    # the C-A pattern may break only where the loaded machine made a packet late
+    breaks = checks["ca_pattern"]["steps"]
+    assert checks["ca_pattern"]["ok"] or _breaks_explained(breaks, log, reach=5), breaks
+    assert "deadline_misses" in checks and "late_packets" in checks
+    # both links dropped packets (about 40 %), and the buffer carried the plan
+    assert 0.25 < checks["sc_pattern"]["drop_rate"] < 0.55
+    assert 0.25 < checks["ca_pattern"]["drop_rate"] < 0.55
+    assert {"new", "buffer"} <= set(log.run["u_source"])
+    # same draws as the simulator: identical trajectory up to the first anomaly
+    ref = EpisodeRunner(sc, d).run(3, 0, steps=500)
+    upto = first_anomaly(log)
+    np.testing.assert_array_equal(log.run["x"][: upto + 1], ref["x"][: upto + 1])
+    np.testing.assert_array_equal(log.run["xhat"][:upto], ref["xhat"][:upto])
+    np.testing.assert_array_equal(log.run["u_source"][:upto], ref["u_source"][:upto])
+    # files as simulate writes them, plus the packet log and network.json
+    ds = xr.load_dataset(tmp_path / "episodes.nc", engine="h5netcdf")
+    assert ds.sizes["k"] == 500 and "deadline_miss" in ds and "rtt" in ds
+    summary = pd.read_parquet(tmp_path / "summary.parquet")
+    assert summary["max_state_excess"].iloc[0] == 0.0
+    packets = pd.read_parquet(tmp_path / "packets.parquet")
+    events = set(zip(packets.path, packets.event, strict=True))
+    assert {("sc", "sent"), ("sc", "dropped_by_link"), ("ca", "delivered"),
+            ("ca", "dropped_by_link"), ("ack", "sent")} <= events
+    net = json.loads((tmp_path / "network.json").read_text())
+    assert net["checks"]["sc_pattern"]["ok"] is True
+    n_drop = int(((packets.path == "sc") & (packets.event == "dropped_by_link")).sum())
+    assert n_drop == int((~log.extra["sc_link"]).sum())
+
+
+def test_second_system_other_bounds(second, loop_factory):
+    """An unstable coupled system, (3, 2) on S-C and (1, 4) on C-A, worst-case noise."""
+    sc, d = second
+    log, checks = loop_factory(sc, d, dt=0.01).run(150, seed=5)
+    assert checks["sc_pattern"]["bounds"] == [3, 2] and checks["ca_pattern"]["bounds"] == [1, 4]
+    assert checks["state"]["ok"] and checks["input"]["ok"] and checks["error_in_E"]["ok"]
+    assert checks["dev_in_S_buffered"]["ok"]
+    ref = EpisodeRunner(sc, d).run(5, 0, steps=150)
+    upto = first_anomaly(log)
+    np.testing.assert_array_equal(log.run["x"][: upto + 1], ref["x"][: upto + 1])
+
+
+def test_bernoulli_link_beyond_bounds(thesis, loop_factory):
+    """A Bernoulli(0.5) link against a design for (2, 3): the log names the steps that broke
+    the bounds, and they are exactly the link pattern's breaks."""
+    sc, d = thesis
+    link = {"model": "bernoulli", "p": 0.5}
+    log, checks = loop_factory(sc, d).run(150, seed=1, sensor_link=link, actuator_link=link)
+    sc_pat = log.run["y_received"]
+    assert not respects_bounds(sc_pat, 2, 3)
+    assert checks["sc_pattern"]["ok"] is False
+    assert checks["sc_pattern"]["steps"] == bound_breaks(sc_pat, 2, 3)
+    assert checks["sc_pattern"]["steps"]
+    # the S-C pattern the controller saw is the link's (no datagram lost on loopback)
+    upto = first_anomaly(log)
+    np.testing.assert_array_equal(sc_pat[:upto], log.extra["sc_link"][:upto])
+    assert checks["ca_pattern"]["ok"] is False and checks["ok"] is False
+
+
+def test_bound_breaks():
+    r = np.array([1, 1, 0, 0, 0, 0, 1, 0, 1, 1, 1], dtype=bool)
+    assert bound_breaks(r, 2, 3) == [5, 6]
+    assert bound_breaks(r, 1, 4) == []
+    assert bound_breaks(np.array([0, 0, 1], dtype=bool), 2, 1) == [1]
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        r = rng.random(int(rng.integers(1, 30))) < 0.6
+        tau, T = int(rng.integers(1, 4)), int(rng.integers(0, 4))
+        assert (not bound_breaks(r, tau, T)) == respects_bounds(r, tau, T)
