@@ -512,6 +512,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- network loop
+# (issue 13: serve, plant, hil; the commands live in lossympc.netloop.commands)
+
+
+def _add_network(sub: argparse._SubParsersAction) -> None:
+    from lossympc.netloop.commands import register
+
+    register(sub)
+
+
 #: Registrars, in the order the commands appear in ``--help``.
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_scenarios,
@@ -521,6 +531,7 @@ _COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_bench,
     _add_sweep,
     _add_risk,
+    _add_network,
 )
 
 

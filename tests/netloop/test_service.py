@@ -79,7 +79,7 @@ def test_ten_thousand_bad_datagrams_at_the_service(service, tmp_path):
         cli.sendto(data, service.address)
         sent += 1
         if sent % 200 == 0:  # pace: the kernel drops datagrams beyond the socket buffer
-            assert _wait(lambda: sum(service.decoder.counts.values()) >= sent)
+            assert _wait(lambda s=sent: sum(service.decoder.counts.values()) >= s)
     assert _wait(lambda: sum(service.decoder.counts.values()) >= 10_000)
     counts = service.counts()
     assert counts["accepted"] == 3 and sum(counts["rejected"].values()) == 10_000

@@ -37,7 +37,6 @@ import heapq
 import json
 import os
 import secrets
-import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +56,7 @@ from lossympc.netloop.packet import (
     start_seq,
 )
 from lossympc.netloop.service import NetLoopError
+from lossympc.netloop.udp import open_udp, recv
 from lossympc.network.buffer import ControlPacket
 from lossympc.network.channels import channel_from_spec
 from lossympc.sim.linear import EpisodeRunner, episode_rngs
@@ -184,11 +184,11 @@ class RealTimePlant:
         buf.reset()
         x[0] = r.x0
         acks: list[Ack] = []
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1" if self.controller[0].startswith("127.") else "0.0.0.0", 0))
+        sock = open_udp("127.0.0.1" if self.controller[0].startswith("127.") else "0.0.0.0")
         perf = time.perf_counter
         t0 = perf() + 0.05
-        state = {"seq": start_seq(), "max_seq": 0, "current": -1, "deadline": 0.0, "got": None}
+        state: dict[str, Any] = {"seq": start_seq(), "max_seq": 0, "current": -1,
+                                 "deadline": 0.0, "after": 0.0, "got": None}
         seen_steps: set[int] = set()
         queue: list[tuple[float, int, str, Any]] = []  # (due, tiebreak, kind, payload)
         tick = [0]
@@ -221,7 +221,8 @@ class RealTimePlant:
 
         def deliver(pkt: Any, now: float) -> None:
             k = state["current"]
-            if pkt.step == k and now <= state["deadline"] and state["got"] is None:
+            on_time = now <= state["deadline"] and state["after"] <= now
+            if pkt.step == k and on_time and state["got"] is None:
                 state["got"] = pkt
                 got_ctrl[k] = True
                 if np.isfinite(sent_at[k]):
@@ -268,26 +269,23 @@ class RealTimePlant:
             while True:
                 now = perf()
                 while queue and queue[0][0] <= now:
-                    _, _, kind, payload = heapq.heappop(queue)
+                    due, _, kind, payload = heapq.heappop(queue)
                     if kind == "ctrl":
-                        deliver(payload, now)
+                        deliver(payload, due)
                     elif kind == "raw_copy":
-                        receive(payload, now, copy=True)
-                    else:  # a held MEAS: (data, step, seq)
+                        receive(payload, due, copy=True)
+                    else:  # a held MEAS: (data, path, step, seq)
                         send(*payload)
                 if stop_on_packet and state["got"] is not None:
                     return
-                if now >= until:
+                if now >= until:  # what already arrived is judged by its arrival time
+                    while (got := recv(sock, 0.0)) is not None:
+                        receive(got[0], got[2], copy=False)
                     return
                 nxt = min(until, queue[0][0]) if queue else until
-                sock.settimeout(max(nxt - now, 1e-4))
-                try:
-                    data, _ = sock.recvfrom(65535)
-                except (TimeoutError, BlockingIOError):
-                    continue
-                except OSError:  # ICMP port unreachable: the controller is not there
-                    continue
-                receive(data, perf(), copy=False)
+                got = recv(sock, max(nxt - now, 1e-4))
+                if got is not None:
+                    receive(got[0], got[2], copy=False)
 
         done, interrupted = 0, False
         tmp = np.empty(n)
@@ -299,7 +297,7 @@ class RealTimePlant:
                 lag[k] = start - t_k
                 dl = t_k + self.deadline * dt
                 miss[k] = start > dl
-                state.update(current=k, deadline=dl, got=None)
+                state.update(current=k, deadline=dl, after=start, got=None)
                 xk = x[k]
                 if r.output_feedback:
                     y[k] = r.C @ xk + v[k]  # type: ignore[index]

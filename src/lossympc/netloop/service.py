@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import ipaddress
 import json
-import socket
 import time
 from pathlib import Path
 from typing import Any
@@ -41,6 +40,7 @@ import numpy as np
 from lossympc.control.controllers import make_controller
 from lossympc.errors import LossyMPCError
 from lossympc.netloop.packet import ACK, FIN, MEAS, Decoder, Packet, encode_control, start_seq
+from lossympc.netloop.udp import open_udp, recv
 
 __all__ = ["ControllerService", "NetLoopError", "check_bind", "parse_address"]
 
@@ -112,11 +112,9 @@ class ControllerService:
         self.xhat0 = x0 - e0 if self.ctrl.output_feedback else x0
         self.dt = float(dt)
         self.sc_wait = 0.2 * self.dt if sc_wait is None else float(sc_wait)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self.sock.bind(listen)
+            self.sock = open_udp(*listen)
         except OSError as exc:
-            self.sock.close()
             raise NetLoopError(
                 f"cannot listen on {listen[0]}:{listen[1]}: {exc.strerror}"
             ) from None
@@ -245,28 +243,33 @@ class ControllerService:
             self.pending = (k, self._t_recv + self.sc_wait)
 
     def poll(self, timeout: float) -> None:
-        """Wait up to ``timeout`` s for one datagram and handle it; fire a due timer."""
-        now = time.perf_counter()
+        """Wait up to ``timeout`` s for one datagram and handle it; fire a due timer, after
+        handling every datagram that is already queued (a measurement that arrived before
+        the timer is used)."""
         if self.pending is not None:
             k, due = self.pending
+            now = time.perf_counter()
             if now >= due:
-                self.pending = None
-                if k == self.next_step:
-                    self._solve(k, None)
-                    self.next_step = k + 1
+                while self.pending is not None and self._receive(0.0):
+                    pass
+                if self.pending is not None and self.pending[0] == k:
+                    self.pending = None
+                    if k == self.next_step:
+                        self._solve(k, None)
+                        self.next_step = k + 1
                 return
             timeout = min(timeout, due - now)
-        self.sock.settimeout(max(timeout, 1e-4))
-        try:
-            data, addr = self.sock.recvfrom(65535)
-        except (TimeoutError, BlockingIOError):
-            return
-        except OSError:  # e.g. ICMP port unreachable from a vanished peer
-            return
-        self._t_recv = time.perf_counter()
+        self._receive(max(timeout, 1e-4))
+
+    def _receive(self, timeout: float) -> bool:
+        got = recv(self.sock, timeout)
+        if got is None:
+            return False
+        data, addr, self._t_recv = got
         pkt = self.decoder.accept(data, time.time())
         if pkt is not None:
             self.handle(pkt, addr)
+        return True
 
     def serve(self, duration: float | None = None) -> dict[str, Any]:
         """Serve until ``duration`` s have passed (None: until KeyboardInterrupt); returns
