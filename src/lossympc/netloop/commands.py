@@ -190,8 +190,10 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     from lossympc.cli import _check_out_dir
     from lossympc.netloop.packet import load_key
     from lossympc.netloop.plant import merge_controller_log, write_plant_results
+    from lossympc.netloop.service import parse_address
 
     _check_out_dir(args.out)
+    parse_address(args.controller, "--controller")
     key = load_key(args.key_file)
     scenario, design, dt = _scenario_design(args)
     plant = _plant_from_args(args, scenario, design, dt, key)

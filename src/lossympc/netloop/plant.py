@@ -378,7 +378,9 @@ class RealTimePlant:
 def merge_controller_log(log: PlantLog, path: str | os.PathLike) -> int:
     """Fill ``xhat``, ``xbar``, ``feasible``, ``status``, ``solve_time``, ``step_time`` and
     ``y_received`` of ``log`` from the service's JSON-lines log (records of ``log``'s session;
-    the last record of a step wins, e.g. after a restart). Returns the steps filled."""
+    the last record of a step wins, e.g. after a restart). Once a log is merged, a step
+    without a record (the service was down) counts as a lost measurement. Returns the steps
+    filled."""
     run, s = log.run, log.steps
     filled = 0
     try:
@@ -405,6 +407,7 @@ def merge_controller_log(log: PlantLog, path: str | os.PathLike) -> int:
         if not log.extra["controller_record"][k]:
             filled += 1
         log.extra["controller_record"][k] = True
+    run["y_received"] &= log.extra["controller_record"]
     return filled
 
 
