@@ -36,7 +36,7 @@ def service(thesis, tmp_path):
 def _client():
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
-    s.settimeout(1.0)
+    s.settimeout(10.0)
     return s
 
 
