@@ -27,10 +27,15 @@ def service(thesis, tmp_path):
 
     th = threading.Thread(target=serve, daemon=True)
     th.start()
+
+    def stop_thread():
+        stop.set()
+        th.join(5)
+        svc.close()
+
+    svc.stop_thread = stop_thread
     yield svc
-    stop.set()
-    th.join(5)
-    svc.close()
+    stop_thread()
 
 
 def _client():
@@ -90,7 +95,7 @@ def test_ten_thousand_bad_datagrams_at_the_service(service, tmp_path):
                         [Ack(2, "new", np.zeros(1))])
     cli.sendto(data, service.address)
     assert dec.decode(cli.recvfrom(65535)[0], time.time()).step == 3
-    service.close()
+    service.stop_thread()
     lines = [json.loads(x) for x in (tmp_path / "c.jsonl").read_text().splitlines()]
     stop = [x for x in lines if x.get("event") == "stop"][-1]
     assert sum(stop["rejected"].values()) == 10_000 and stop["accepted"] == 4
@@ -123,7 +128,7 @@ def test_missing_acknowledgements_rejoin_cold(service, tmp_path):
     assert dec.decode(cli.recvfrom(65535)[0], time.time()).step == 50
     assert service.stats["joins"] == 1
     np.testing.assert_allclose(service.records[50]["xhat"], [0.3, 0.0])
-    service.close()
+    service.stop_thread()
     events = [json.loads(x) for x in (tmp_path / "c.jsonl").read_text().splitlines()]
     assert [e["event"] for e in events if "event" in e][:2] == ["session", "join"]
 
