@@ -111,6 +111,8 @@ def loop_factory(tmp_path):
 
 
 def first_anomaly(log) -> int:
-    """First step with a late control packet or a deadline miss (steps if none)."""
-    bad = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"])
+    """First step with a late control packet, a deadline miss or a measurement the link
+    passed but the service did not use in time (steps if none)."""
+    missed_y = log.extra["sc_link"] & ~log.run["y_received"]
+    bad = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"] | missed_y)
     return int(bad[0]) if bad.size else log.steps

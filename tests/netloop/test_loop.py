@@ -16,9 +16,11 @@ from lossympc.sim.linear import EpisodeRunner
 
 
 def _breaks_explained(breaks, log, reach: int = 5) -> bool:
-    """Every step that broke a pattern's bounds is within ``reach`` steps of a late packet
-    or a deadline miss (the machine was loaded), not a break the link model made."""
-    anomalies = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"])
+    """Every step that broke a pattern's bounds is within ``reach`` steps of a late packet,
+    a late measurement or a deadline miss (the machine was loaded), not a break the link
+    model made."""
+    missed_y = log.extra["sc_link"] & ~log.run["y_received"]
+    anomalies = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"] | missed_y)
     return all(anomalies.size and np.abs(anomalies - k).min() <= reach for k in breaks)
 
 
@@ -110,3 +112,46 @@ def test_bound_breaks():
         r = rng.random(int(rng.integers(1, 30))) < 0.6
         tau, T = int(rng.integers(1, 4)), int(rng.integers(0, 4))
         assert (not bound_breaks(r, tau, T)) == respects_bounds(r, tau, T)
+
+
+def test_link_delay_jitter_duplicates(thesis, loop_factory, tmp_path):
+    """Delay 2 ms + jitter up to 1 ms each way and 40 % duplicated datagrams: inside the
+    deadline nothing changes the loop (same run as the simulator); the log shows the
+    holding time and every duplicate is discarded (the service counts the MEAS copies as
+    replays)."""
+    sc, d = thesis
+    lp = loop_factory(sc, d)
+    hold = {"sc": 0.002, "ca": 0.002}
+    log, checks = lp.run(100, seed=2, delay=hold, jitter={"sc": 0.001, "ca": 0.001},
+                         duplicate={"sc": 0.4, "ca": 0.4})
+    rtt = log.extra["rtt"][np.isfinite(log.extra["rtt"])]
+    assert rtt.size > 15 and rtt.min() >= 0.002  # the C-A hold is in every round trip
+    packets = pd.read_parquet(tmp_path / "packets.parquet")
+    ca = packets[packets.path == "ca"]
+    dups = ca[ca.event == "duplicate"]
+    assert len(dups) > 5
+    delivered = ca[ca.event == "delivered"]
+    assert delivered.step.is_unique and set(dups.step) <= set(ca[ca.event == "received"].step)
+    assert lp.service.decoder.counts["replayed"] > 5  # the duplicated measurements
+    upto = first_anomaly(log)
+    ref = EpisodeRunner(sc, d).run(2, 0, steps=100)
+    np.testing.assert_array_equal(log.run["x"][: upto + 1], ref["x"][: upto + 1])
+
+
+def test_reordered_and_late_packets_discarded(thesis, loop_factory, tmp_path):
+    """C-A jitter up to 2.5 dt reorders control packets: each one below the highest sequence
+    number seen is discarded as reordered, each one past its deadline counts as lost, and
+    the checks report the C-A pattern those losses made."""
+    sc, d = thesis
+    log, checks = loop_factory(sc, d).run(60, seed=4, jitter={"sc": 0.0, "ca": 0.05})
+    packets = pd.read_parquet(tmp_path / "packets.parquet")
+    ca = packets[packets.path == "ca"]
+    reordered = ca[ca.event == "reordered"]
+    assert len(reordered) > 3
+    out_of_order = ca[ca.event.isin(["delivered", "late"])]
+    assert out_of_order.seq.is_monotonic_increasing  # nothing older got through
+    assert log.extra["ctrl_late"].sum() > 3
+    assert checks["late_packets"]["steps"]
+    delivered = set(ca[ca.event == "delivered"].step)
+    assert delivered == set(np.flatnonzero(log.run["u_received"]))
+    assert not delivered & set(reordered.step)

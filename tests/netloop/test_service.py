@@ -110,6 +110,7 @@ def test_lost_measurement_is_answered_after_the_wait(service):
     reply = dec.decode(cli.recvfrom(65535)[0], time.time())
     waited = time.perf_counter() - t0
     assert reply.step == 0 and waited >= service.sc_wait
+    assert _wait(lambda: 0 in service.records)  # stored just after the reply is sent
     rec = service.records[0]
     assert rec["y_received"] is False and rec["sent"] is True
 
@@ -126,6 +127,7 @@ def test_missing_acknowledgements_rejoin_cold(service, tmp_path):
     cli.sendto(encode_plant(KEY, MEAS, 5, 2, 50, time.time(), 1, np.array([0.3]), acks),
                service.address)
     assert dec.decode(cli.recvfrom(65535)[0], time.time()).step == 50
+    assert _wait(lambda: 50 in service.records)  # stored just after the reply is sent
     assert service.stats["joins"] == 1
     np.testing.assert_allclose(service.records[50]["xhat"], [0.3, 0.0])
     service.stop_thread()

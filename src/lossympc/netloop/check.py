@@ -6,14 +6,16 @@
 - ``error_in_E``: ``x_k - x̂_k ∈ E`` on steps with a controller record (the others are
   counted as ``unknown``);
 - ``dev_in_S_buffered``: ``x̂_k - x̄_k ∈ S`` on steps whose input came from the buffer or
-  the terminal law (Theorem 3's claim for dropout steps);
+  the terminal law (Theorem 3's claim for dropout steps); for tube MPC ``dev_in_Z``:
+  ``x_k - x̄_k ∈ Z`` on every step with a nominal state;
 - ``sc_pattern`` / ``ca_pattern``: the realized reception patterns — S-C: the controller
   used ``y_k``; C-A: the actuator received CTRL k in time — against the design's
   ``(τ, T)`` of each channel (:func:`~lossympc.control.design.channel_bounds`), with the
   steps that broke them (dropout steps beyond ``T``, receptions of a run shorter than
   ``τ``);
-- ``deadline_misses``, ``late_packets``: steps the plant started after its deadline, CTRL
-  packets that came after theirs.
+- ``deadline_misses``, ``late_packets``, ``late_measurements``: steps the plant started
+  after its deadline, CTRL packets that came after theirs, measurements the link passed
+  that reached the service after it had solved their step without them.
 
 Membership uses the tolerance of :mod:`lossympc.sim.results` (1e-6 on normalized rows).
 """
@@ -90,6 +92,10 @@ def check_run(ds: Any, scenario: Any, design: Any, tol: float = DEFAULT_TOL) -> 
         out["dev_in_S_buffered"] = {
             "ok": not bad.any(), "steps": _steps(bad), "checked": int(buffered.sum())
         }
+    elif S is not None and ds.attrs.get("tube_name") == "Z":
+        have = np.isfinite(xbar).all(axis=1)
+        bad = _outside(np.where(have[:, None], np.nan_to_num(x[:-1] - xbar), 0.0), S, tol) & have
+        out["dev_in_Z"] = {"ok": not bad.any(), "steps": _steps(bad), "checked": int(have.sum())}
     for name, which, var in (("sc_pattern", "sensor", "y_received"),
                              ("ca_pattern", "actuator", "u_received")):
         spec = getattr(scenario, which)
@@ -107,5 +113,9 @@ def check_run(ds: Any, scenario: Any, design: Any, tol: float = DEFAULT_TOL) -> 
         out["deadline_misses"] = {"steps": _steps(e["deadline_miss"].values.astype(bool))}
     if "ctrl_late" in e:
         out["late_packets"] = {"steps": _steps(e["ctrl_late"].values.astype(bool))}
+    if "sc_link" in e and "controller_record" in e:
+        rec = e["controller_record"].values.astype(bool)
+        lost = e["sc_link"].values.astype(bool) & rec & ~e["y_received"].values.astype(bool)
+        out["late_measurements"] = {"steps": _steps(lost)}
     out["ok"] = all(v.get("ok") is not False for v in out.values() if isinstance(v, dict))
     return out

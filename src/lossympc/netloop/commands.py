@@ -231,8 +231,9 @@ def _print_summary(scenario: Any, design: Any, log: Any, checks: dict, out: Path
           f"{log.info['wall_seconds']:.2f} s, median round trip {med}")
     lines = []
     for name, label in (("state", "state constraint"), ("input", "input constraint"),
-                        ("error_in_E", "x - x̂ in E"), ("dev_in_S_buffered",
-                                                        "x̂ - x̄ in S on buffered steps")):
+                        ("error_in_E", "x - x̂ in E"),
+                        ("dev_in_S_buffered", "x̂ - x̄ in S on buffered steps"),
+                        ("dev_in_Z", "x - x̄ in Z")):
         if name in checks:
             c = checks[name]
             lines.append(f"{label}: {'ok' if c['ok'] else 'BROKEN at steps ' + _few(c['steps'])}")
@@ -246,9 +247,10 @@ def _print_summary(scenario: Any, design: Any, log: Any, checks: dict, out: Path
             where = "" if c["ok"] else " at steps " + _few(c["steps"])
             lines.append(f"{label} pattern: drop rate {c['drop_rate']:.3f}, {state} "
                          f"tau={tau}, T={T}{where}")
+    late_y = len(checks.get("late_measurements", {"steps": []})["steps"])
     lines.append(f"deadline misses: {len(checks['deadline_misses']['steps'])}, late control "
-                 f"packets: {len(checks['late_packets']['steps'])}, steps without a "
-                 f"controller record: {checks['unknown']['steps']}")
+                 f"packets: {len(checks['late_packets']['steps'])}, late measurements: "
+                 f"{late_y}, steps without a controller record: {checks['unknown']['steps']}")
     src = log.run["u_source"]
     lines.append("inputs applied: " + ", ".join(
         f"{s} {int((src == s).sum())}" for s in ("new", "buffer", "terminal", "zero", "none")

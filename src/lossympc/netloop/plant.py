@@ -220,6 +220,16 @@ class RealTimePlant:
             return data, state["seq"]
 
         def deliver(pkt: Any, now: float) -> None:
+            """A CTRL datagram leaves the C-A link at ``now``: reordered, duplicate, late or
+            delivered to the actuator."""
+            if pkt.seq < state["max_seq"]:
+                log("ca", pkt.step, pkt.seq, "reordered")
+                return
+            state["max_seq"] = pkt.seq
+            if pkt.step in seen_steps:
+                log("ca", pkt.step, pkt.seq, "duplicate")
+                return
+            seen_steps.add(pkt.step)
             k = state["current"]
             on_time = now <= state["deadline"] and state["after"] <= now
             if pkt.step == k and on_time and state["got"] is None:
@@ -233,32 +243,28 @@ class RealTimePlant:
                     late[pkt.step] = True
                 log("ca", pkt.step, pkt.seq, "late")
 
-        def receive(data: bytes, now: float, copy: bool) -> None:
+        def receive(data: bytes, now: float, copy: tuple[int, int] | None = None) -> None:
+            """A datagram reached the plant's socket at ``now`` (``copy``: ``(step, seq)`` of
+            the datagram the link duplicated)."""
             try:
                 pkt = self.decoder.decode(data, time.time())
             except PacketError as exc:
                 self.decoder.counts[exc.kind] += 1
-                dup = copy and exc.kind == "replayed"
-                log("ca", -1, -1, "duplicate" if dup else f"rejected:{exc.kind}")
+                if copy is not None and exc.kind == "replayed":
+                    log("ca", copy[0], copy[1], "duplicate")
+                else:
+                    log("ca", -1, -1, f"rejected:{exc.kind}")
                 return
             self.decoder.accepted += 1
             if pkt.session != self.session:
                 log("ca", pkt.step, pkt.seq, "rejected:foreign_session")
                 return
             log("ca", pkt.step, pkt.seq, "received")
-            if pkt.seq < state["max_seq"]:
-                log("ca", pkt.step, pkt.seq, "reordered")
-                return
-            state["max_seq"] = pkt.seq
-            if pkt.step in seen_steps:
-                log("ca", pkt.step, pkt.seq, "duplicate")
-                return
-            seen_steps.add(pkt.step)
             if not 0 <= pkt.step < steps or not a_ok[pkt.step]:
                 log("ca", pkt.step, pkt.seq, "dropped_by_link")
                 return
             if self.duplicate["ca"] > 0 and net_rng.random() < self.duplicate["ca"]:
-                push(now + hold("ca"), "raw_copy", data)
+                push(now + hold("ca"), "raw_copy", (data, (pkt.step, pkt.seq)))
             d = hold("ca")
             if d > 0:
                 push(now + d, "ctrl", pkt)
@@ -273,19 +279,19 @@ class RealTimePlant:
                     if kind == "ctrl":
                         deliver(payload, due)
                     elif kind == "raw_copy":
-                        receive(payload, due, copy=True)
+                        receive(payload[0], due, copy=payload[1])
                     else:  # a held MEAS: (data, path, step, seq)
                         send(*payload)
                 if stop_on_packet and state["got"] is not None:
                     return
                 if now >= until:  # what already arrived is judged by its arrival time
                     while (got := recv(sock, 0.0)) is not None:
-                        receive(got[0], got[2], copy=False)
+                        receive(got[0], got[2])
                     return
                 nxt = min(until, queue[0][0]) if queue else until
                 got = recv(sock, max(nxt - now, 1e-4))
                 if got is not None:
-                    receive(got[0], got[2], copy=False)
+                    receive(got[0], got[2])
 
         done, interrupted = 0, False
         tmp = np.empty(n)
