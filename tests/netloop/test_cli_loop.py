@@ -127,4 +127,11 @@ def test_cli_errors(tmp_path, capsys, monkeypatch):
     assert "linear scenarios" in capsys.readouterr().err
     assert main(["hil", "thesis-ch2", "--out", str(tmp_path / "h"), "--restart-after", "1"]) == 2
     assert "--kill-controller-at" in capsys.readouterr().err
-    assert not (tmp_path / "o").exists()
+    h = tmp_path / "h"
+    assert main(["hil", "thesis-ch2", "--out", str(h), "--sensor-link", '{model="bogus"}']) == 2
+    assert "bogus" in capsys.readouterr().err
+    assert main(["hil", "no-such-scenario", "--out", str(h)]) == 2
+    assert "unknown scenario" in capsys.readouterr().err
+    assert main(["hil", "thesis-ch2", "--out", str(h), "--deadline", "1.5"]) == 2
+    assert "--deadline" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() and not h.exists()  # nothing half-written

@@ -157,6 +157,28 @@ def _add_plant(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_plant)
 
 
+def _check_link_args(args: argparse.Namespace) -> None:
+    """The checks ``plant`` and ``hil`` share (before any design or process starts)."""
+    if args.duration is not None and not args.duration > 0:
+        raise LossyMPCError(f"--duration must be > 0 s; got {args.duration}")
+    if args.steps is not None and args.steps < 1:
+        raise LossyMPCError(f"--steps must be >= 1; got {args.steps}")
+    if args.seed is not None and args.seed < 0:
+        raise LossyMPCError(f"--seed must be >= 0; got {args.seed}")
+    if not 0 <= args.duplicate <= 1:
+        raise LossyMPCError(f"--duplicate must be a probability; got {args.duplicate}")
+    for flag in ("delay", "jitter"):
+        if not getattr(args, flag) >= 0:
+            raise LossyMPCError(f"--{flag} must be >= 0 s; got {getattr(args, flag)}")
+    if not 0 < args.deadline <= 1:
+        raise LossyMPCError(f"--deadline must be in (0, 1] (a fraction of dt); got "
+                            f"{args.deadline}")
+    if args.dt is not None and not args.dt > 0:
+        raise LossyMPCError(f"--dt must be > 0; got {args.dt}")
+    _table(args.sensor_link, "--sensor-link")
+    _table(args.actuator_link, "--actuator-link")
+
+
 def _plant_from_args(args: argparse.Namespace, scenario: Any, design: Any, dt: float,
                      key: bytes) -> Any:
     from lossympc.netloop.plant import RealTimePlant
@@ -165,15 +187,7 @@ def _plant_from_args(args: argparse.Namespace, scenario: Any, design: Any, dt: f
     controller = parse_address(args.controller, "--controller")
     steps = args.steps
     if args.duration is not None:
-        if not args.duration > 0:
-            raise LossyMPCError(f"--duration must be > 0 s; got {args.duration}")
         steps = max(1, round(args.duration / dt))
-    if steps is not None and steps < 1:
-        raise LossyMPCError(f"--steps must be >= 1; got {steps}")
-    if args.seed is not None and args.seed < 0:
-        raise LossyMPCError(f"--seed must be >= 0; got {args.seed}")
-    if not 0 <= args.duplicate <= 1:
-        raise LossyMPCError(f"--duplicate must be a probability; got {args.duplicate}")
     both = lambda v: {"sc": v, "ca": v}  # noqa: E731
     return RealTimePlant(
         scenario, design, key, controller, dt=dt, steps=steps, seed=args.seed,
@@ -194,6 +208,7 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 
     _check_out_dir(args.out)
     parse_address(args.controller, "--controller")
+    _check_link_args(args)
     key = load_key(args.key_file)
     scenario, design, dt = _scenario_design(args)
     plant = _plant_from_args(args, scenario, design, dt, key)
@@ -294,8 +309,13 @@ def _cmd_hil(args: argparse.Namespace) -> int:
     from lossympc.netloop.hil import run_hil
 
     _check_out_dir(args.out)
+    _check_link_args(args)
     if args.restart_after is not None and args.kill_controller_at is None:
         raise LossyMPCError("--restart-after needs --kill-controller-at")
+    for flag in ("kill_controller_at", "restart_after"):
+        v = getattr(args, flag)
+        if v is not None and not v >= 0:
+            raise LossyMPCError(f"--{flag.replace('_', '-')} must be >= 0 s; got {v}")
     return run_hil(args)
 
 

@@ -109,6 +109,14 @@ def _start_service(cli: list[str], scen: list[str], env: dict[str, str], log: Pa
 def run_hil(args: argparse.Namespace) -> int:
     """Run the loop of ``args`` (see :func:`lossympc.netloop.commands._add_hil`)."""
     out: Path = args.out
+    from lossympc.cli import _is_quadrotor_source, _load
+
+    if _is_quadrotor_source(args):
+        raise LossyMPCError(
+            f"{args.scenario}: the network loop runs linear scenarios; the quadrotor over the "
+            "network is not built yet (use 'lossympc simulate' for it)"
+        )
+    _load(args)  # a bad scenario fails here, before any process starts or file is written
     out.mkdir(exist_ok=True)
     log = out / "controller.jsonl"
     log.unlink(missing_ok=True)
@@ -148,9 +156,12 @@ def run_hil(args: argparse.Namespace) -> int:
         rc_plant = plant.stop(signal.SIGINT, 60) if plant is not None else 2
         for s in services:
             s.stop(signal.SIGINT)
+    errors = []
     if plant is not None:
         for line in plant.out:
-            if not line.startswith("lossympc: error") or rc_plant != 0:
+            if line.startswith("lossympc: error"):
+                errors.append(line.removeprefix("lossympc: error: "))
+            else:
                 print(line)
     net = out / "network.json"
     if net.is_file():
@@ -169,5 +180,6 @@ def run_hil(args: argparse.Namespace) -> int:
     if interrupted:
         return 130
     if rc_plant not in (0, 130):
-        raise LossyMPCError(f"hil: the plant exited with status {rc_plant}")
+        why = errors[-1] if errors else f"status {rc_plant}"
+        raise LossyMPCError(f"hil: the plant failed: {why}")
     return 0
