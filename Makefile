@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_qp.py
 	$(BIN)/python benchmarks/bench_lyapunov.py --out out/bench_lyapunov.json
 	$(BIN)/python benchmarks/bench_campaign.py --out out/bench_campaign.json
+	$(BIN)/python benchmarks/bench_loop.py --out out/bench_loop.json
 
 clean:
 	rm -rf $(VENV) out
