@@ -111,8 +111,28 @@ def loop_factory(tmp_path):
 
 
 def first_anomaly(log) -> int:
-    """First step with a late control packet, a deadline miss or a measurement the link
-    passed but the service did not use in time (steps if none)."""
+    """First step with a late or missing control packet, a deadline miss or a measurement
+    the link passed but the service did not use in time (steps if none)."""
     missed_y = log.extra["sc_link"] & ~log.run["y_received"]
-    bad = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"] | missed_y)
+    bad = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"] | missed_y
+                         | log.extra["ctrl_missing"])
     return int(bad[0]) if bad.size else log.steps
+
+
+def assert_same_run(log, ref) -> None:
+    """The logged run equals the simulated episode ``ref`` up to the first anomaly."""
+    upto = first_anomaly(log)
+    x, xr = log.run["x"][: upto + 1], ref["x"][: upto + 1]
+    diff = np.flatnonzero(np.any(x != xr, axis=1))
+    if diff.size:
+        k = int(diff[0]) - 1  # x[k+1] differs: step k's input or estimate
+        ctx = {name: log.extra[name][max(k - 2, 0): k + 2].tolist()
+               for name in ("sc_link", "ca_link", "ctrl_late", "ctrl_missing", "deadline_miss")}
+        ctx["u_source"] = log.run["u_source"][max(k - 2, 0): k + 2].tolist()
+        ctx["ref_u_source"] = ref["u_source"][max(k - 2, 0): k + 2].tolist()
+        ctx["y_received"] = log.run["y_received"][max(k - 2, 0): k + 2].tolist()
+        ctx["ref_y_received"] = ref["y_received"][max(k - 2, 0): k + 2].tolist()
+        raise AssertionError(f"the run leaves the simulation at step {k} (first anomaly "
+                             f"{upto}): {ctx}")
+    np.testing.assert_array_equal(log.run["xhat"][:upto], ref["xhat"][:upto])
+    np.testing.assert_array_equal(log.run["u_source"][:upto], ref["u_source"][:upto])

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pandas as pd
 import xarray as xr
-from conftest import first_anomaly
+from conftest import assert_same_run, first_anomaly
 
 from lossympc.netloop.check import bound_breaks
 from lossympc.network.channels import respects_bounds
@@ -16,11 +16,12 @@ from lossympc.sim.linear import EpisodeRunner
 
 
 def _breaks_explained(breaks, log, reach: int = 5) -> bool:
-    """Every step that broke a pattern's bounds is within ``reach`` steps of a late packet,
-    a late measurement or a deadline miss (the machine was loaded), not a break the link
-    model made."""
+    """Every step that broke a pattern's bounds is within ``reach`` steps of a late or
+    missing packet, a late measurement or a deadline miss (the machine was loaded), not a
+    break the link model made."""
     missed_y = log.extra["sc_link"] & ~log.run["y_received"]
-    anomalies = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"] | missed_y)
+    anomalies = np.flatnonzero(log.extra["ctrl_late"] | log.extra["deadline_miss"] | missed_y
+                               | log.extra["ctrl_missing"])
     return all(anomalies.size and np.abs(anomalies - k).min() <= reach for k in breaks)
 
 
@@ -56,10 +57,7 @@ def test_thesis_ch2_500_steps_bounded_links(thesis, loop_factory, tmp_path):
     assert {"new", "buffer"} <= set(log.run["u_source"])
     # same draws as the simulator: identical trajectory up to the first anomaly
     ref = EpisodeRunner(sc, d).run(3, 0, steps=500)
-    upto = first_anomaly(log)
-    np.testing.assert_array_equal(log.run["x"][: upto + 1], ref["x"][: upto + 1])
-    np.testing.assert_array_equal(log.run["xhat"][:upto], ref["xhat"][:upto])
-    np.testing.assert_array_equal(log.run["u_source"][:upto], ref["u_source"][:upto])
+    assert_same_run(log, ref)
     # files as simulate writes them, plus the packet log and network.json
     ds = xr.load_dataset(tmp_path / "episodes.nc", engine="h5netcdf")
     assert ds.sizes["k"] == 500 and "deadline_miss" in ds and "rtt" in ds
@@ -80,9 +78,7 @@ def test_second_system_other_bounds(second, loop_factory):
     sc, d = second
     log, checks = loop_factory(sc, d).run(150, seed=5)
     assert_guarantees(checks, log, (3, 2), (1, 4))
-    ref = EpisodeRunner(sc, d).run(5, 0, steps=150)
-    upto = first_anomaly(log)
-    np.testing.assert_array_equal(log.run["x"][: upto + 1], ref["x"][: upto + 1])
+    assert_same_run(log, EpisodeRunner(sc, d).run(5, 0, steps=150))
 
 
 def test_bernoulli_link_beyond_bounds(thesis, loop_factory):
@@ -133,9 +129,7 @@ def test_link_delay_jitter_duplicates(thesis, loop_factory, tmp_path):
     delivered = ca[ca.event == "delivered"]
     assert delivered.step.is_unique and set(dups.step) <= set(ca[ca.event == "received"].step)
     assert lp.service.decoder.counts["replayed"] > 5  # the duplicated measurements
-    upto = first_anomaly(log)
-    ref = EpisodeRunner(sc, d).run(2, 0, steps=100)
-    np.testing.assert_array_equal(log.run["x"][: upto + 1], ref["x"][: upto + 1])
+    assert_same_run(log, EpisodeRunner(sc, d).run(2, 0, steps=100))
 
 
 def test_reordered_and_late_packets_discarded(thesis, loop_factory, tmp_path):

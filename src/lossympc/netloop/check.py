@@ -15,7 +15,9 @@
   ``τ``);
 - ``deadline_misses``, ``late_packets``, ``late_measurements``: steps the plant started
   after its deadline, CTRL packets that came after theirs, measurements the link passed
-  that reached the service after it had solved their step without them.
+  that reached the service after it had solved their step without them; and
+  ``missing_packets``: steps whose CTRL packet never came though the C-A link would have
+  passed it (service down, too slow to answer, or infeasible).
 
 Membership uses the tolerance of :mod:`lossympc.sim.results` (1e-6 on normalized rows).
 """
@@ -113,6 +115,8 @@ def check_run(ds: Any, scenario: Any, design: Any, tol: float = DEFAULT_TOL) -> 
         out["deadline_misses"] = {"steps": _steps(e["deadline_miss"].values.astype(bool))}
     if "ctrl_late" in e:
         out["late_packets"] = {"steps": _steps(e["ctrl_late"].values.astype(bool))}
+    if "ctrl_missing" in e:
+        out["missing_packets"] = {"steps": _steps(e["ctrl_missing"].values.astype(bool))}
     if "sc_link" in e and "controller_record" in e:
         rec = e["controller_record"].values.astype(bool)
         lost = e["sc_link"].values.astype(bool) & rec & ~e["y_received"].values.astype(bool)

@@ -262,10 +262,13 @@ def _print_summary(scenario: Any, design: Any, log: Any, checks: dict, out: Path
             where = "" if c["ok"] else " at steps " + _few(c["steps"])
             lines.append(f"{label} pattern: drop rate {c['drop_rate']:.3f}, {state} "
                          f"tau={tau}, T={T}{where}")
-    late_y = len(checks.get("late_measurements", {"steps": []})["steps"])
-    lines.append(f"deadline misses: {len(checks['deadline_misses']['steps'])}, late control "
-                 f"packets: {len(checks['late_packets']['steps'])}, late measurements: "
-                 f"{late_y}, steps without a controller record: {checks['unknown']['steps']}")
+    def count(name: str) -> int:
+        return len(checks.get(name, {"steps": []})["steps"])
+
+    lines.append(f"deadline misses: {count('deadline_misses')}, late control packets: "
+                 f"{count('late_packets')}, missing control packets: {count('missing_packets')}"
+                 f", late measurements: {count('late_measurements')}, steps without a "
+                 f"controller record: {checks['unknown']['steps']}")
     src = log.run["u_source"]
     lines.append("inputs applied: " + ", ".join(
         f"{s} {int((src == s).sum())}" for s in ("new", "buffer", "terminal", "zero", "none")

@@ -74,7 +74,9 @@ class PlantLog:
     ``status``, ``solve_time``, ``step_time`` are filled from the controller's log by
     :func:`merge_controller_log`; NaN / False / ``"unknown"`` until then). ``extra``: per
     step ``sc_link`` (the S-C link passed MEAS k), ``ca_link`` (its pattern for CTRL k),
-    ``ctrl_late`` (a CTRL of step k came after the deadline), ``deadline_miss``, ``lag``
+    ``ctrl_late`` (a CTRL of step k came after the deadline), ``ctrl_missing`` (no CTRL of
+    step k came at all though the C-A link would have passed it: the service did not answer,
+    was down, or its OCP was infeasible), ``deadline_miss``, ``lag``
     (s the step started after ``t_k``), ``rtt`` (s from sending MEAS k to receiving CTRL k,
     NaN if none). ``packets``: rows ``(t, path, step, seq, event)``; ``t`` in s from
     ``t_0``, ``path`` ``sc``, ``ca`` or ``ack``, ``event`` one of ``sent``,
@@ -375,6 +377,7 @@ class RealTimePlant:
         }
         extra = {
             "sc_link": s_ok[:s], "ca_link": a_ok[:s], "ctrl_late": late[:s],
+            "ctrl_missing": a_ok[:s] & ~got_ctrl[:s] & ~late[:s],
             "deadline_miss": miss[:s], "lag": lag[:s], "rtt": rtt[:s],
             "controller_record": np.zeros(s, dtype=bool),
         }
