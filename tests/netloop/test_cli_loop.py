@@ -49,11 +49,11 @@ def test_hil_end_to_end(tmp_path):
 
 
 def test_controller_killed_and_restarted(tmp_path):
-    """SIGKILL at 1.5 s: the plant runs the buffer, then the terminal law, and logs it; the
+    """SIGKILL at 1 s: the plant runs the buffer, then the terminal law, and logs it; the
     restarted service re-joins cold and the loop resumes (new packets again)."""
     out = tmp_path / "fault"
-    r = _run(["hil", "thesis-ch2", *SETS, "--out", str(out), "--duration", "7",
-              "--kill-controller-at", "1.5", "--restart-after", "0.5"])
+    r = _run(["hil", "thesis-ch2", *SETS, "--out", str(out), "--duration", "9",
+              "--kill-controller-at", "1.0", "--restart-after", "0.3"])
     assert r.returncode == 0, r.stdout + r.stderr
     assert "fault: controller killed" in r.stdout and "fault: controller restart" in r.stdout
     ds = xr.load_dataset(out / "episodes.nc", engine="h5netcdf")
@@ -70,12 +70,14 @@ def test_controller_killed_and_restarted(tmp_path):
         i = j + 1
     a, b = max(runs, key=lambda r: r[1] - r[0])
     assert b - a > 10, (a, b)
+    net = json.loads((out / "network.json").read_text())
+    back = [f["t"] for f in net["faults"] if f["event"] == "controller listening"]
+    assert back and back[0] < 8.5, f"the restarted service took until {back} s to listen"
     assert set(src[a : a + 9]) == {"buffer"} and set(src[a + 9 : b]) == {"terminal"}
     assert b < src.size and src[b] == "new"  # resumed
     assert (src[b:] == "new").mean() > 0.4
     lines = [json.loads(x) for x in (out / "controller.jsonl").read_text().splitlines()]
     assert any(x.get("event") == "join" for x in lines)
-    net = json.loads((out / "network.json").read_text())
     assert [f["event"] for f in net["faults"]][:2] == ["controller killed", "controller restart"]
     summary = pd.read_parquet(out / "summary.parquet")
     assert summary["max_state_excess"].iloc[0] == 0.0  # the terminal law kept x in X

@@ -210,8 +210,8 @@ class RealTimePlant:
             try:
                 sock.sendto(data, self.controller)
                 log(path, step, seq, "sent")
-                if path == "sc" and 0 <= step < steps:
-                    sent_at[step] = perf()
+                if path == "sc" and 0 <= step < steps and not np.isfinite(sent_at[step]):
+                    sent_at[step] = perf()  # the first copy, if the link duplicated it
             except OSError as exc:  # the controller's port is closed: a lost datagram
                 log(path, step, seq, f"send_error:{exc.errno}")
 
