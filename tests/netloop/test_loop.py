@@ -120,8 +120,10 @@ def test_link_delay_jitter_duplicates(thesis, loop_factory, tmp_path):
     hold = {"sc": 0.002, "ca": 0.002}
     log, checks = lp.run(100, seed=2, delay=hold, jitter={"sc": 0.001, "ca": 0.001},
                          duplicate={"sc": 0.4, "ca": 0.4})
-    rtt = log.extra["rtt"][np.isfinite(log.extra["rtt"])]
-    assert rtt.size > 15 and rtt.min() >= 0.002  # the C-A hold is in every round trip
+    # the C-A hold is in every round trip of a control packet computed from its measurement
+    # (one answered without it, the measurement being late, may beat the measurement's send)
+    rtt = log.extra["rtt"][np.isfinite(log.extra["rtt"]) & log.run["y_received"]]
+    assert rtt.size > 15 and rtt.min() >= 0.002
     packets = pd.read_parquet(tmp_path / "packets.parquet")
     ca = packets[packets.path == "ca"]
     dups = ca[ca.event == "duplicate"]

@@ -77,8 +77,9 @@ class PlantLog:
     ``ctrl_late`` (a CTRL of step k came after the deadline), ``ctrl_missing`` (no CTRL of
     step k came at all though the C-A link would have passed it: the service did not answer,
     was down, or its OCP was infeasible), ``deadline_miss``, ``lag``
-    (s the step started after ``t_k``), ``rtt`` (s from sending MEAS k to receiving CTRL k,
-    NaN if none). ``packets``: rows ``(t, path, step, seq, event)``; ``t`` in s from
+    (s the step started after ``t_k``), ``rtt`` (s from sending MEAS k to delivering CTRL k,
+    NaN if none; when CTRL k answered ACK k because MEAS k was late, it can be shorter
+    than the links' holding times). ``packets``: rows ``(t, path, step, seq, event)``; ``t`` in s from
     ``t_0``, ``path`` ``sc``, ``ca`` or ``ack``, ``event`` one of ``sent``,
     ``dropped_by_link``, ``received``, ``delivered``, ``late``, ``reordered``,
     ``duplicate``, ``rejected:<kind>``. ``steps``: steps run (fewer than asked when
