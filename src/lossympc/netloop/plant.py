@@ -79,8 +79,8 @@ class PlantLog:
     was down, or its OCP was infeasible), ``deadline_miss``, ``lag``
     (s the step started after ``t_k``), ``rtt`` (s from sending MEAS k to delivering CTRL k,
     NaN if none; when CTRL k answered ACK k because MEAS k was late, it can be shorter
-    than the links' holding times). ``packets``: rows ``(t, path, step, seq, event)``; ``t`` in s from
-    ``t_0``, ``path`` ``sc``, ``ca`` or ``ack``, ``event`` one of ``sent``,
+    than the links' holding times). ``packets``: rows ``(t, path, step, seq, event)``;
+    ``t`` in s from ``t_0``, ``path`` ``sc``, ``ca`` or ``ack``, ``event`` one of ``sent``,
     ``dropped_by_link``, ``received``, ``delivered``, ``late``, ``reordered``,
     ``duplicate``, ``rejected:<kind>``. ``steps``: steps run (fewer than asked when
     interrupted).
