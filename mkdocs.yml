@@ -14,8 +14,6 @@ validation:
 # docs/_hooks holds the build's generators (CLI reference, dropout figure), not pages
 exclude_docs: |
   _hooks/
-not_in_nav: |
-  network.md
 
 theme:
   name: material
@@ -74,6 +72,7 @@ nav:
       - Design for a lossy link: tutorials/lossy-link.md
       - Campaigns and clusters: tutorials/campaign.md
       - The quadrotor cascade: tutorials/quadrotor.md
+  - Over a network: network.md
   - Reference:
       - Command line: cli.md
       - Scenario schema: scenario-schema.md
