@@ -73,6 +73,7 @@ nav:
       - Campaigns and clusters: tutorials/campaign.md
       - The quadrotor cascade: tutorials/quadrotor.md
   - Over a network: network.md
+  - Results files: results.md
   - Reference:
       - Command line: cli.md
       - Scenario schema: scenario-schema.md

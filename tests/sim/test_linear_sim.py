@@ -102,7 +102,8 @@ def check_guarantees(ds: xr.Dataset, d, tau_T_sensor, tau_T_actuator) -> None:
 def test_thesis_ch2_guarantees_over_200_episodes(thesis, thesis_run):
     sc, d = thesis
     ds = xr.load_dataset(thesis_run / EPISODES_FILE, engine="h5netcdf")
-    assert ds.sizes == {"episode": 200, "k": 50, "state": 2, "input": 1, "output": 1}
+    main = {d: ds.sizes[d] for d in ("episode", "k", "state", "input", "output")}
+    assert main == {"episode": 200, "k": 50, "state": 2, "input": 1, "output": 1}
     check_guarantees(ds, d, (2, 3), (2, 3))
 
 
@@ -172,8 +173,12 @@ def test_episode_depends_only_on_seed_and_index(thesis):
     ds5, _ = simulate(sc, 5, 5, None, design=d)
     skip = {"solve_time", "step_time"}
     for name in ds3.data_vars:
-        if name not in skip:
+        if name in skip:
+            continue
+        if "episode" in ds3[name].dims:
             np.testing.assert_array_equal(ds3[name].values, ds5[name].values[:3], err_msg=name)
+        else:  # the design's sets: the same design, the same arrays
+            np.testing.assert_array_equal(ds3[name].values, ds5[name].values, err_msg=name)
     one = simulate_episode(sc, d, seed=5, episode=4)
     np.testing.assert_array_equal(one["x"], ds5.x.values[4])
     np.testing.assert_array_equal(one["u_received"], ds5.u_received.values[4])
@@ -260,7 +265,9 @@ def test_atomic_write_leaves_nothing_on_error(thesis, tmp_path, monkeypatch):
     def boom(*a, **k):
         raise OSError("disk full")
 
-    monkeypatch.setattr(pd.DataFrame, "to_parquet", boom)
+    import pyarrow.parquet
+
+    monkeypatch.setattr(pyarrow.parquet, "write_table", boom)  # the summary, written second
     with pytest.raises(OSError, match="disk full"):
         simulate(sc, 2, 0, out, design=d)
     assert list(out.iterdir()) == []

@@ -313,6 +313,9 @@ def simulate(
     ds["thrust"].attrs["units"] = "N"
     ds["torque"].attrs["units"] = "N m"
     ds["solve_time"].attrs["units"] = "s"
+    ds["t"].attrs.update(units="s", long_name="time since the flight's start")
+    ds = ds.assign_coords(time=("k", t_all, {
+        "standard_name": "time", "long_name": "time since the flight's start", "units": "s"}))
     ds.attrs.update(
         {
             "scheme": getattr(outer, "scheme", type(outer).__name__),

@@ -1,19 +1,26 @@
 """Simulation results: ``DIR/episodes.nc`` (xarray, NetCDF4 via h5netcdf) and
-``DIR/summary.parquet`` (one row per episode).
+``DIR/summary.parquet`` (one row per episode); the layout is documented in docs/results.md.
 
 ``episodes.nc`` has dimensions ``episode``, ``k`` (steps ``0..steps-1``), ``state``,
-``input``, ``output`` and the per-step variables of :mod:`lossympc.sim.linear` (``x``,
-``xhat``, ``xbar``, ``u``, ``y``, ``y_received``, ``u_received``, ``u_source``,
-``feasible``, ``status``, ``solve_time``, ``step_time``) plus ``x_final``, ``xhat_final``
-(the step after the last). Its attributes make it self-describing: ``scenario``,
-``scheme``, ``seed``, ``steps``, ``N``, ``disturbance``, ``K``, ``L``, ``P``, ``Q``, ``R``,
-``x0``, ``e0``, ``sensor``, ``actuator`` (JSON strings) and the sets the checks need, in
-the sets-JSON form ``{"A": [[...]], "b": [...]}``: ``X``, ``U``, ``E`` (estimation error
-bound, when the design has one), ``tube`` (S, or Z for tube MPC; ``tube_name`` says which)
-and ``limit_set`` (an outer bound of ``E ⊕ S`` / ``Z``, Theorem 5, built from the facet
-normals of each part; exact in 2-D).
+``input``, ``output`` (named coordinates ``x1..``, ``u1..``, ``y1..`` with ``*_units``
+beside; ``"1"`` where the scenario gives no units), a ``time`` coordinate ``k dt`` in
+seconds along ``k`` when the scenario knows its sampling period ``dt``, and the per-step
+variables of :mod:`lossympc.sim.linear` (``x``, ``xhat``, ``xbar``, ``u``, ``y``,
+``y_received``, ``u_received``, ``u_source``, ``feasible``, ``status``, ``solve_time``,
+``step_time``) plus ``x_final``, ``xhat_final`` (the step after the last), each with
+``long_name`` and, where it has one, ``units`` (CF conventions). The design's sets are
+variables ``set_<name>_A`` (``set_<name>_facet``, ``state`` or ``input``) and
+``set_<name>_b``, the set ``{z : A z <= b}``: ``X``, ``U``, ``X_bar``, ``U_bar``, every set
+of the design (``O``, ``E``, ``S``, ``Z``, ``X_f``) and ``limit`` (an outer bound of
+``E ⊕ S`` / ``Z``, Theorem 5, built from the facet normals of each part; exact in 2-D);
+the attribute ``sets`` lists them and ``tube_name`` says which of S/Z is the tube. Other
+attributes: ``scenario``, ``scheme``, ``seed``, ``steps``, ``dt``, ``N``, ``disturbance``,
+``K``, ``L``, ``P``, ``Q``, ``R``, ``x0``, ``e0``, ``sensor``, ``actuator`` (JSON strings).
+Files of the earlier layout (sets as JSON ``{"A", "b"}`` attributes ``X``, ``U``, ``E``,
+``tube``, ``limit_set``) are still read by :func:`set_from_attr` and :func:`summarize`.
 
-Summary columns (all recomputed from the dataset by :func:`summarize`):
+Summary columns (all recomputed from the dataset by :func:`summarize`; meaning and units in
+:data:`SUMMARY_COLUMNS`, also written into the Parquet schema):
 ``episode``, ``seed``, ``sensor_drop_rate``, ``actuator_drop_rate``,
 ``max_state_excess`` (``max_k max(A_X x_k - b_X, 0)`` over ``x_0..x_steps``),
 ``max_input_excess`` (same for ``U``), ``infeasible_steps``,
@@ -45,7 +52,10 @@ __all__ = [
     "episodes_dataset",
     "load_results",
     "set_from_attr",
+    "QUADROTOR_SUMMARY_COLUMNS",
+    "SUMMARY_COLUMNS",
     "summarize",
+    "summary_columns",
     "write_results",
     "violation_counts",
 ]
@@ -70,6 +80,67 @@ _STEP_VARS = {
 }
 
 
+#: ``summary.parquet`` columns: ``(meaning, units)``; written into the file's Parquet schema
+#: (field metadata ``description`` and ``units``) and documented in docs/results.md.
+SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
+    "episode": ("episode index (its random streams: SeedSequence([seed, episode]))", "1"),
+    "seed": ("base seed of the run", "1"),
+    "sensor_drop_rate": ("fraction of steps whose S-C packet was lost", "1"),
+    "actuator_drop_rate": ("fraction of steps whose C-A packet was lost", "1"),
+    "max_state_excess": ("max over k = 0..steps and rows of max(A_X x_k - b_X, 0); 0 when x "
+                         "stayed in X", "state units"),
+    "max_input_excess": ("max over k = 0..steps-1 and rows of max(A_U u_k - b_U, 0); 0 when "
+                         "u stayed in U", "input units"),
+    "infeasible_steps": ("steps whose OCP had no solution", "steps"),
+    "error_outside_E": ("steps k = 0..steps with x - xhat outside E (tolerance tol); NA "
+                        "without E", "steps"),
+    "dev_outside_S": ("steps with xhat - xbar outside S (x - xbar outside Z for tube MPC); NA "
+                      "for nominal MPC; steps without a nominal state not counted", "steps"),
+    "cost": ("closed-loop cost sum over k = 0..steps-1 of x_k' Q x_k + u_k' R u_k (the "
+             "scenario's Q, R; no terminal term)", "1"),
+    "final_distance": ("Euclidean norm of x at step `steps`, ||x_final||_2", "state units"),
+    "converged": ("x_final inside limit_set, the outer bound of E + S (Z for tube MPC) that "
+                  "the state reaches (Theorem 5); NA for nominal MPC", "1"),
+}
+
+
+#: ``summary.parquet`` of quadrotor flights (``lossympc simulate`` on a quadrotor
+#: scenario, :func:`lossympc.sim.quadrotor_scenario.run_quadrotor_flights`): one row per
+#: flight; ``(meaning, units)``.
+QUADROTOR_SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
+    "episode": ("flight index", "1"),
+    "base_seed": ("base seed of the run (flight i flies with flight_seed(base_seed, i))", "1"),
+    "seed": ("this flight's wind seed, flight_seed(base_seed, episode)", "1"),
+    "scenario": ("scenario name", ""),
+    "scheme": ("outer-loop MPC scheme", ""),
+    "setup": ("regulation (hover) or tracking (circle)", ""),
+    "plant": ("plant model: nonlinear (ours) or rotorpy", ""),
+    "vehicle": ("RotorPy vehicle name (empty for our nonlinear plant)", ""),
+    "ratio": ("outer period / inner period", "1"),
+    "wind_bound": ("bound on the wind disturbance", "m/s"),
+    "wind_model": ("wind realization model", ""),
+    "N": ("MPC horizon", "outer steps"),
+    "duration": ("flight duration", "s"),
+    "offset_free": ("offset-free disturbance estimation on", "1"),
+    "first_infeasible_time": ("time of the first infeasible outer solve; NaN when all were "
+                              "feasible", "s"),
+    "infeasible_fraction": ("fraction of outer updates whose OCP was infeasible", "1"),
+    "rms_position_error": ("sqrt(mean_k ||p_k - p_ref_k||^2)", "m"),
+    "rms_error_x": ("RMS of p_x - p_ref_x", "m"),
+    "rms_error_y": ("RMS of p_y - p_ref_y", "m"),
+    "rms_error_z": ("RMS of p_z - p_ref_z", "m"),
+    "ref_angle_ptp_roll": ("peak-to-peak of the reference roll angle", "rad"),
+    "ref_angle_ptp_pitch": ("peak-to-peak of the reference pitch angle", "rad"),
+    "ref_angle_ptp_yaw": ("peak-to-peak of the reference yaw angle", "rad"),
+    "ref_angle_max_jump": ("largest change of the reference roll/pitch between outer "
+                           "updates", "rad"),
+    "solve_time_median": ("median outer QP solve time", "s"),
+    "solve_time_p95": ("95th percentile of the outer QP solve time", "s"),
+    "diverged_time": ("time the flight diverged; NaN when it did not", "s"),
+    "wall_time": ("wall-clock time of the flight's simulation", "s"),
+}
+
+
 class ResultsError(LossyMPCError, ValueError):
     """Results that cannot be written or read (message says which file and why)."""
 
@@ -91,18 +162,89 @@ def _json(obj: Any) -> str:
     return json.dumps(obj, default=default)
 
 
-def _set_json(P: Any) -> str:
-    return _json({"A": np.asarray(P.A).tolist(), "b": np.asarray(P.b).tolist()})
+def _set_key(ds: Any, name: str) -> str:
+    """The variable key of set ``name``: ``"tube"`` is the tube's own name (S or Z),
+    ``"limit_set"`` is ``limit``."""
+    if name == "tube":
+        return str(ds.attrs.get("tube_name", ""))
+    if name == "limit_set":
+        return "limit"
+    return name
 
 
 def set_from_attr(ds: Any, name: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(A, b)`` of a set stored in the dataset's attributes, or None if absent."""
+    """``(A, b)`` of a set stored in an ``episodes.nc`` dataset, or None if absent.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        An ``episodes.nc`` dataset.
+    name : str
+        ``"X"``, ``"U"``, ``"E"``, ``"tube"`` (S or Z, see ``ds.attrs["tube_name"]``),
+        ``"limit_set"``, or any set stored as ``set_<name>_A`` / ``set_<name>_b``.
+
+    Returns
+    -------
+    (A, b) : tuple of ndarray, shapes ``(f, d)`` and ``(f,)``, the set ``{z : A z <= b}``;
+    None when the file has no such set. Files written before the sets were variables hold
+    them as JSON ``{"A", "b"}`` strings in the attributes; those are read too.
+    """
+    key = _set_key(ds, name)
+    if key and f"set_{key}_A" in ds.variables:
+        A = np.asarray(ds[f"set_{key}_A"].values, dtype=float)
+        return A, np.asarray(ds[f"set_{key}_b"].values, dtype=float)
     text = ds.attrs.get(name, "")
     if not text:
         return None
     d = json.loads(text)
     A = np.asarray(d["A"], dtype=float).reshape(len(d["b"]), -1)
     return A, np.asarray(d["b"], dtype=float)
+
+
+_SET_NAMES = {
+    "X": "state constraint set X",
+    "U": "input constraint set U",
+    "X_bar": "tightened state constraints for the nominal state",
+    "U_bar": "tightened input constraints for the nominal input",
+    "X_f": "terminal set of the nominal state",
+    "E": "bound on the estimation error x - xhat",
+    "S": "bound on the deviation xhat - xbar",
+    "Z": "tube: bound on the deviation x - xbar",
+    "limit": "outer bound of the limit set E + S (or Z), Theorem 5",
+}
+
+
+def _set_vars(name: str, P: Any, col: str) -> dict[str, Any]:
+    """``set_<name>_A`` (facet, col) and ``set_<name>_b`` (facet) of a polytope."""
+    A, b = np.asarray(P.A, dtype=float), np.asarray(P.b, dtype=float)
+    row = f"set_{name}_facet"
+    what = _SET_NAMES.get(name, f"design set {name}")
+    return {
+        f"set_{name}_A": ((row, col), A.reshape(b.size, -1),
+                          {"long_name": f"{what}: facet normals A of {{z : A z <= b}}"}),
+        f"set_{name}_b": ((row,), b, {"long_name": f"{what}: offsets b of {{z : A z <= b}}"}),
+    }  # fmt: skip
+
+
+def _units(scenario: Any, attr: str, count: int) -> list[str]:
+    """Per-component units from ``scenario.<attr>`` when it has them, else ``"1"`` (the
+    TOML schema gives no units: the model's own, unstated units)."""
+    units = getattr(scenario, attr, None)
+    if units is not None and len(units) == count:
+        return [str(s) for s in units]
+    return ["1"] * count
+
+
+def _names(scenario: Any, attr: str, prefix: str, count: int) -> list[str]:
+    names = getattr(scenario, attr, None)
+    if names is not None and len(names) == count:
+        return [str(s) for s in names]
+    return [f"{prefix}{i + 1}" for i in range(count)]
+
+
+class _HRep:
+    def __init__(self, A: np.ndarray, b: np.ndarray) -> None:
+        self.A, self.b = A, b
 
 
 def _limit_set(parts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -119,28 +261,57 @@ def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int
     first = runs[0]
     steps, n = first["x"].shape
     m, p = first["u"].shape[1], first["y"].shape[1]
+    names = {
+        "state": _names(scenario, "state_names", "x", n),
+        "input": _names(scenario, "input_names", "u", m),
+        "output": _names(scenario, "output_names", "y", p),
+    }
+    units = {
+        "state": _units(scenario, "state_units", n),
+        "input": _units(scenario, "input_units", m),
+        "output": _units(scenario, "output_units", p),
+    }
     data: dict[str, Any] = {}
     for name, (inner, desc) in _STEP_VARS.items():
         arr = np.stack([r[name] for r in runs])
         dims = ("episode", "k") if inner is None else ("episode", "k", inner)
-        data[name] = (dims, arr, {"description": desc})
-    for name in ("x_final", "xhat_final"):
-        data[name] = (("episode", "state"), np.stack([r[name] for r in runs]))
-    coords = {
-        "episode": np.array([r["episode"] for r in runs], dtype=np.int64),
-        "k": np.arange(steps, dtype=np.int64),
-        "state": np.arange(n, dtype=np.int64),
-        "input": np.arange(m, dtype=np.int64),
-        "output": np.arange(p, dtype=np.int64),
+        var_attrs = {"description": desc, "long_name": desc}
+        if inner is not None and len(set(units[inner])) == 1:
+            var_attrs["units"] = units[inner][0]
+        elif name in ("solve_time", "step_time"):
+            var_attrs["units"] = "s"
+        data[name] = (dims, arr, var_attrs)
+    for name, desc in (("x_final", "state x at step `steps` (after the last)"),
+                       ("xhat_final", "estimate at step `steps` (after the last)")):
+        var_attrs = {"description": desc, "long_name": desc}
+        if len(set(units["state"])) == 1:
+            var_attrs["units"] = units["state"][0]
+        data[name] = (("episode", "state"), np.stack([r[name] for r in runs]), var_attrs)
+    coords: dict[str, Any] = {
+        "episode": ("episode", np.array([r["episode"] for r in runs], dtype=np.int64),
+                    {"long_name": "episode index (its random streams: stream_rule)"}),
+        "k": ("k", np.arange(steps, dtype=np.int64),
+              {"long_name": "step index", "units": "1"}),
     }
+    for dim, what in (("state", "state"), ("input", "input"), ("output", "measured output")):
+        coords[dim] = (dim, np.array(names[dim], dtype=object), {"long_name": f"{what} component"})
+        coords[f"{dim}_units"] = (dim, np.array(units[dim], dtype=object),
+                                  {"long_name": f"units of each {what} component"})
+    dt = getattr(scenario, "dt", None)
+    if dt is not None:
+        coords["time"] = ("k", np.arange(steps, dtype=float) * float(dt), {
+            "standard_name": "time", "long_name": "time since the episode's start (k dt)",
+            "units": "s"})  # fmt: skip
     sets = design.sets
     tube_name = "Z" if design.scheme == "tube" else ("S" if "S" in sets else "")
     attrs: dict[str, Any] = {
         "title": "lossympc closed-loop episodes",
+        "Conventions": "CF-1.8",
         "scenario": str(scenario.name),
         "scheme": str(design.scheme),
         "seed": int(seed),
         "steps": int(steps),
+        "dt": float(dt) if dt is not None else float("nan"),
         "N": int(design.N),
         "disturbance": str(scenario.disturbance),
         "K": _json(np.asarray(design.K)),
@@ -153,19 +324,30 @@ def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int
         "sensor": _json(dict(scenario.sensor)),
         "actuator": _json(dict(scenario.actuator)),
         "x0_feasible": int(bool(design.info.get("x0_feasible", True))),
-        "X": _set_json(design.X if design.X is not None else scenario.X),
-        "U": _set_json(design.U if design.U is not None else scenario.U),
-        "E": _set_json(sets["E"].set) if "E" in sets else "",
         "tube_name": tube_name,
-        "tube": _set_json(sets[tube_name].set) if tube_name else "",
+        "sets": "",
         "stream_rule": "np.random.SeedSequence([seed, episode]).spawn(4): sensor, actuator, w, v",
     }
+    stored: dict[str, tuple[Any, str]] = {
+        "X": (design.X if design.X is not None else scenario.X, "state"),
+        "U": (design.U if design.U is not None else scenario.U, "input"),
+        "X_bar": (design.X_bar, "state"),
+        "U_bar": (design.U_bar, "input"),
+    }
+    for key, inv in sets.items():
+        stored[key] = (inv.set, "state")
     parts = [sets[k].set for k in ("E", tube_name) if k and k in sets]
     if parts:
         H, h = _limit_set(parts)
-        attrs["limit_set"] = _json({"A": H, "b": h})
-    else:
-        attrs["limit_set"] = ""
+        stored["limit"] = (_HRep(H, h), "state")
+    for key, (P, col) in stored.items():
+        if P is None:
+            continue
+        if np.asarray(P.A).shape[-1] != (n if col == "state" else m):
+            raise ResultsError(f"set {key}: {np.asarray(P.A).shape[-1]} columns, expected "
+                               f"{n if col == 'state' else m} ({col} space)")
+        data.update(_set_vars(key, P, col))
+    attrs["sets"] = " ".join(k for k, (P, _) in stored.items() if P is not None)
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
@@ -247,6 +429,39 @@ def _tmp(folder: Path, name: str) -> Path:
     return Path(tmp)
 
 
+def _write_summary(summary: Any, path: Path) -> None:
+    """``summary`` as Parquet with each known column's meaning and units in its field
+    metadata (``description``, ``units``) and all of them, as JSON, in the schema metadata
+    key ``lossympc.columns``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(summary, preserve_index=False)
+    docs = QUADROTOR_SUMMARY_COLUMNS if "base_seed" in table.column_names else SUMMARY_COLUMNS
+    known = {c: {"description": d, "units": u} for c, (d, u) in docs.items()
+             if c in table.column_names}  # fmt: skip
+    fields = [f.with_metadata({k.encode(): v.encode() for k, v in known[f.name].items()})
+              if f.name in known else f for f in table.schema]  # fmt: skip
+    meta = dict(table.schema.metadata or {})
+    meta[b"lossympc.columns"] = json.dumps(known).encode()
+    table = table.cast(pa.schema(fields, metadata=meta))
+    pq.write_table(table, path)
+
+
+def summary_columns(path: str | os.PathLike) -> dict[str, dict[str, str]]:
+    """``{column: {"description", "units"}}`` stored in a ``summary.parquet`` (empty for
+    files written before the columns were documented, and for columns not in
+    :data:`SUMMARY_COLUMNS`)."""
+    import pyarrow.parquet as pq
+
+    schema = pq.read_schema(path)
+    out: dict[str, dict[str, str]] = {}
+    for f in schema:
+        if f.metadata and b"description" in f.metadata:
+            out[f.name] = {k.decode(): v.decode() for k, v in f.metadata.items()}
+    return out
+
+
 def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Path, Path]:
     """Write ``episodes.nc`` and ``summary.parquet`` into ``out_dir`` atomically.
 
@@ -270,7 +485,7 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
             raise ResultsError(f"cannot write {nc}: {exc} (h5netcdf needs h5py)") from None
         t_pq = _tmp(folder, SUMMARY_FILE)
         tmps.append(t_pq)
-        summary.to_parquet(t_pq, engine="pyarrow", index=False)
+        _write_summary(summary, t_pq)
         os.replace(t_nc, nc)
         os.replace(t_pq, pq)
     finally:
@@ -292,4 +507,6 @@ def load_results(out_dir: str | os.PathLike) -> tuple[Any, Any]:
         ds = _xr().load_dataset(nc, engine="h5netcdf")
     except ImportError as exc:
         raise ResultsError(f"cannot read {nc}: {exc} (h5netcdf needs h5py)") from None
-    return ds, pd.read_parquet(pq)
+    summary = pd.read_parquet(pq)
+    summary.attrs["columns"] = summary_columns(pq)
+    return ds, summary

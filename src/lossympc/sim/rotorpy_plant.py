@@ -524,6 +524,9 @@ def simulate_rotorpy(
     ds["rotor_speeds"].attrs["units"] = "rad/s"
     ds["wind"].attrs.update(units="m/s", description="wind velocity, world frame")
     ds["solve_time"].attrs["units"] = "s"
+    ds["t"].attrs.update(units="s", long_name="time since the flight's start")
+    ds = ds.assign_coords(time=("k", t_all, {
+        "standard_name": "time", "long_name": "time since the flight's start", "units": "s"}))
     name = vehicle if isinstance(vehicle, str) else "custom"
     ds.attrs.update(
         {

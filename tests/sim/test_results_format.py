@@ -1,0 +1,178 @@
+"""The results files describe themselves: ``episodes.nc`` read with plain xarray has a
+``time`` coordinate in seconds (when the sampling period is known), named state / input /
+output coordinates with units, the design's sets as H-representation arrays; every
+``summary.parquet`` column carries its meaning and units; files round-trip; files of the
+older layout (sets as JSON attributes) still read.
+
+The system is 4-state, coupled, open-loop unstable, with two inputs and two outputs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+import xarray as xr
+
+from lossympc.control.design import design_from_scenario
+from lossympc.models.lti import c2d_zoh, dlqr, dual_gain, spectral_radius
+from lossympc.scenarios import load_scenario, scenario_from_arrays
+from lossympc.sim.linear import simulate
+from lossympc.sim.results import (
+    EPISODES_FILE,
+    QUADROTOR_SUMMARY_COLUMNS,
+    SUMMARY_COLUMNS,
+    SUMMARY_FILE,
+    load_results,
+    set_from_attr,
+    summarize,
+    summary_columns,
+    write_results,
+)
+
+DT = 0.1
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
+
+
+@pytest.fixture(scope="module")
+def coupled():
+    Ac = np.array([[0, 1, 0, 0], [0.5, -0.2, 0.3, 0], [0, 0, 0, 1], [0.2, 0, -1.0, -0.1]])
+    Bc = np.array([[0, 0], [1, 0], [0, 0], [0.3, 1]])
+    A, B = c2d_zoh(Ac, Bc, DT)
+    assert spectral_radius(A) > 1  # open-loop unstable
+    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+    Q, R = np.eye(4), 0.1 * np.eye(2)
+    w, v = 1e-3 * np.ones(4), 1e-3 * np.ones(2)
+    link = {"model": "bounded", "tau": 1, "T": 1}
+    sc = scenario_from_arrays(
+        A, B, C, scheme="dropout-output-feedback", W=(-w, w), V=(-v, v),
+        X=(-3 * np.ones(4), 3 * np.ones(4)), U=(-5 * np.ones(2), 5 * np.ones(2)), Q=Q, R=R,
+        N=8, K=dlqr(A, B, Q, R)[0], L=dual_gain(A, C, np.eye(4), np.eye(2)),
+        sensor=link, actuator=link, x0=[0.3, 0, -0.2, 0], steps=20, dt=DT,
+    )  # fmt: skip
+    return sc, design_from_scenario(sc)
+
+
+@pytest.fixture(scope="module")
+def written(coupled, tmp_path_factory):
+    sc, d = coupled
+    out = tmp_path_factory.mktemp("res") / "run"
+    ds, summary = simulate(sc, 3, 1, out, design=d)
+    return out, ds, summary
+
+
+def test_plain_xarray_sees_time_in_seconds_and_named_states(written):
+    out, _, _ = written
+    with xr.open_dataset(out / EPISODES_FILE) as ds:  # no engine, no lossympc reader
+        assert ds["time"].attrs["units"] == "s" and ds["time"].dims == ("k",)
+        np.testing.assert_allclose(ds["time"].values, DT * np.arange(20))
+        assert list(ds["state"].values) == ["x1", "x2", "x3", "x4"]
+        assert list(ds["input"].values) == ["u1", "u2"]
+        assert list(ds["output"].values) == ["y1", "y2"]
+        assert list(ds["state_units"].values) == ["1"] * 4
+        for name in ("x", "xhat", "xbar", "x_final", "u", "y", "solve_time"):
+            assert ds[name].attrs["units"] and ds[name].attrs["long_name"], name
+        assert ds["solve_time"].attrs["units"] == "s"
+        assert ds.attrs["Conventions"].startswith("CF-") and ds.attrs["dt"] == DT
+        assert not any(str(v).lstrip().startswith('{"A"') for v in ds.attrs.values())
+
+
+def test_sets_are_arrays_equal_to_the_design(coupled, written):
+    sc, d = coupled
+    out, _, _ = written
+    ds = xr.load_dataset(out / EPISODES_FILE)
+    assert ds.attrs["sets"].split() == ["X", "U", "X_bar", "U_bar", *d.sets, "limit"]
+    for name, P in [("X", sc.X), ("U", sc.U), ("X_bar", d.X_bar), ("U_bar", d.U_bar)] + [
+        (k, inv.set) for k, inv in d.sets.items()
+    ]:
+        np.testing.assert_array_equal(ds[f"set_{name}_A"].values, P.A, err_msg=name)
+        np.testing.assert_array_equal(ds[f"set_{name}_b"].values, P.b, err_msg=name)
+    assert ds["set_U_A"].dims == ("set_U_facet", "input")
+    assert ds["set_S_A"].dims == ("set_S_facet", "state")
+    A, b = set_from_attr(ds, "tube")  # tube_name S
+    np.testing.assert_array_equal(A, d.sets["S"].set.A)
+    # the limit set bounds E + S: its offsets are the sum of both sets' support values
+    H, h = set_from_attr(ds, "limit_set")
+    np.testing.assert_allclose(h, d.sets["E"].set.support(H) + d.sets["S"].set.support(H))
+
+
+def test_round_trip_and_summary_recomputed_from_the_file(written):
+    out, ds, summary = written
+    ds2, s2 = load_results(out)
+    xr.testing.assert_identical(ds, ds2)
+    pd.testing.assert_frame_equal(summary, s2)
+    pd.testing.assert_frame_equal(summarize(ds2), summary)
+    assert s2.attrs["columns"]["cost"]["units"] == "1"
+    # written again from what was read: the same files' content
+    again = out.parent / "again"
+    write_results(again, ds2, s2)
+    ds3, s3 = load_results(again)
+    xr.testing.assert_identical(ds2, ds3)
+    pd.testing.assert_frame_equal(s2, s3)
+
+
+def test_summary_columns_documented_in_the_file_and_the_docs(written):
+    out, _, summary = written
+    cols = summary_columns(out / SUMMARY_FILE)
+    assert set(cols) == set(summary.columns) == set(SUMMARY_COLUMNS)
+    for c in ("cost", "converged"):
+        assert cols[c]["description"] == SUMMARY_COLUMNS[c][0]
+    field = pq.read_schema(out / SUMMARY_FILE).field("final_distance")
+    assert field.metadata[b"units"] == b"state units"
+    text = DOCS.read_text()
+    for c in {*SUMMARY_COLUMNS, *QUADROTOR_SUMMARY_COLUMNS}:
+        assert f"`{c}`" in text, c
+
+
+def test_old_layout_with_json_sets_still_reads(written):
+    """A file of the former layout: sets as JSON ``{"A", "b"}`` attributes, no arrays."""
+    _, ds, summary = written
+    old = ds.drop_vars([v for v in ds.data_vars if str(v).startswith("set_")])
+    for attr, key in (("X", "X"), ("U", "U"), ("E", "E"), ("tube", "S"), ("limit_set", "limit")):
+        A, b = ds[f"set_{key}_A"].values, ds[f"set_{key}_b"].values
+        old.attrs[attr] = json.dumps({"A": A.tolist(), "b": b.tolist()})
+    for name in ("X", "U", "E", "tube", "limit_set"):
+        got, want = set_from_attr(old, name), set_from_attr(ds, name)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+    pd.testing.assert_frame_equal(summarize(old), summary)
+
+
+def test_toml_scenario_without_dt_keeps_steps_only(tmp_path):
+    sc = load_scenario("mayne2005-tube")
+    assert sc.dt is None
+    ds, _ = simulate(sc, 1, 0, tmp_path / "m", design=design_from_scenario(sc))
+    with xr.open_dataset(tmp_path / "m" / EPISODES_FILE) as f:
+        assert "time" not in f.coords and f["k"].attrs["long_name"] == "step index"
+        assert np.isnan(f.attrs["dt"]) and f.attrs["tube_name"] == "Z"
+        assert list(f["state"].values) == [f"x{i + 1}" for i in range(sc.n)]
+        assert "set_Z_A" in f and set_from_attr(f, "tube")[0].shape[1] == sc.n
+
+
+class _Named:
+    """A scenario with component names and units (the attributes the writer picks up)."""
+
+    def __init__(self, sc, **extra):
+        self._sc, self._extra = sc, extra
+
+    def __getattr__(self, name):
+        return self._extra[name] if name in self._extra else getattr(self._sc, name)
+
+
+def test_component_names_and_mixed_units_from_the_scenario(coupled):
+    from lossympc.sim.linear import simulate_episode
+    from lossympc.sim.results import episodes_dataset
+
+    sc, d = coupled
+    run = simulate_episode(sc, d, seed=1, episode=0)
+    named = _Named(sc, state_names=["px", "vx", "py", "vy"], state_units=["m", "m/s"] * 2,
+                   input_names=["ax", "ay"], input_units=["m/s2", "m/s2"])  # fmt: skip
+    ds = episodes_dataset([run], named, d, 1)
+    assert list(ds["state"].values) == ["px", "vx", "py", "vy"]
+    assert list(ds["state_units"].values) == ["m", "m/s", "m", "m/s"]
+    assert "units" not in ds["x"].attrs  # mixed: per component only, in state_units
+    assert ds["u"].attrs["units"] == "m/s2" and list(ds["output"].values) == ["y1", "y2"]
+    np.testing.assert_array_equal(ds["x"].sel(state="vx").values[0], run["x"][:, 1])
