@@ -91,7 +91,7 @@ def test_arrays_give_the_builtin_scenario():
     for name in ("W", "V", "X", "U"):
         D = rng.standard_normal((20, ref.sets[name].dim))
         np.testing.assert_allclose(sc.sets[name].support(D), ref.sets[name].support(D), atol=1e-9)
-    assert sc.dt == 0.02 and ref.dt is None
+    assert sc.dt == 0.02 and ref.dt == 0.02  # system.dt of the TOML file
     assert sc.K is None and sc.L is None
 
 

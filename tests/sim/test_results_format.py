@@ -152,6 +152,19 @@ def test_toml_scenario_without_dt_keeps_steps_only(tmp_path):
         assert "set_Z_A" in f and set_from_attr(f, "tube")[0].shape[1] == sc.n
 
 
+def test_toml_scenario_with_system_dt_gets_time_in_seconds(tmp_path):
+    """thesis-ch2 declares ``system.dt = 0.02`` (the period (2.49) is sampled at): plain
+    xarray sees ``time = k * 0.02`` in seconds; an override of dt changes it."""
+    sc = load_scenario("thesis-ch2", ["design.K=[[-5.0384, -5.1384]]",
+                                      "design.L=[[-0.1134], [-0.0943]]", "system.dt=0.05"])
+    assert sc.dt == 0.05
+    simulate(sc, 1, 0, tmp_path / "c", design=design_from_scenario(sc))
+    with xr.open_dataset(tmp_path / "c" / EPISODES_FILE) as f:
+        assert f["time"].attrs["units"] == "s" and f.attrs["dt"] == 0.05
+        np.testing.assert_allclose(f["time"].values, 0.05 * f["k"].values)
+    assert load_scenario("thesis-ch2").dt == 0.02
+
+
 class _Named:
     """A scenario with component names and units (the attributes the writer picks up)."""
 

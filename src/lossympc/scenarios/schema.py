@@ -127,6 +127,10 @@ SCHEMA: Mapping[str, Key] = MappingProxyType(
                 "C": Key("matrix", False, "C = [[...]] (p x n)", shape=("p", "n"), schemes=_OF,
                          meaning="output matrix; required by output-feedback schemes, (A, C) "
                          "detectable"),
+                "dt": Key("period", False, "dt = 0.02", units="s",
+                          default_text="unknown (results have a step index k but no time)",
+                          meaning="sampling period of the discrete-time model: results get a "
+                          "time coordinate k dt, the network loop steps at it"),
             },
         ),
         "sets": Key(
@@ -393,6 +397,14 @@ def _to_prob(value: Any, path: str, key: Key) -> float:
     return p
 
 
+def _to_period(value: Any, path: str, key: Key) -> float:
+    t = _number(value, path, key.hint)
+    if not (math.isfinite(t) and t > 0):
+        raise _fail(path, f"is a sampling period and must be a finite number > 0 s, got {t}",
+                    f"write e.g. {key.hint}")
+    return t
+
+
 def _to_bits(value: Any, path: str, key: Key) -> list[int]:
     if not isinstance(value, list) or not value:
         raise _fail(path, f"expected a non-empty array of 0/1, got {_what(value)}", key.hint)
@@ -523,6 +535,7 @@ _CONVERTERS = {
     "choice": _to_choice,
     "int": _to_int,
     "prob": _to_prob,
+    "period": _to_period,
     "bits": _to_bits,
 }
 
@@ -735,4 +748,5 @@ def parse_scenario(
         source=source,
         erpi_tau=design.get("erpi_tau"),
         gain_search=design.get("gain_search"),
+        dt=system.get("dt"),
     )

@@ -43,6 +43,8 @@ def _type(key: Key) -> str:
         return "integer" + (f" >= {key.minimum}" if key.minimum is not None else "")
     if key.kind == "prob":
         return "number in [0, 1]"
+    if key.kind == "period":
+        return "number > 0"
     if key.kind == "channel":
         return "channel table"
     if key.kind == "str":
