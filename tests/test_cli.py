@@ -162,15 +162,39 @@ def test_missing_scenario_file(capsys, tmp_path):
     assert_one_line_error(code, err, "not found", "thesis-ch2")
 
 
-def test_out_folder_must_exist(capsys, tmp_path):
-    code, _, err = run_main(capsys, "sets", "thesis-ch2", "--out", str(tmp_path / "no/s.json"))
-    assert_one_line_error(code, err, "--out", "does not exist")
+def test_out_parent_folders_are_checked_before_work(capsys, monkeypatch, tmp_path):
+    """Absent parents of --out/--plot are fine (created after the design, see
+    tests/test_output_paths.py); a parent that is a file, or --out a folder, is refused
+    before the design runs, and nothing is created."""
+    calls = install_fake_design(monkeypatch)
+    (tmp_path / "file").write_text("")
+    code, _, err = run_main(capsys, "sets", "thesis-ch2", "--out", str(tmp_path / "file/a/s.json"))
+    assert_one_line_error(code, err, "--out", "'" + str(tmp_path / "file") + "' is a regular file")
     code, _, err = run_main(capsys, "sets", "thesis-ch2", "--out", str(tmp_path))
     assert_one_line_error(code, err, "is a folder")
-    code, _, err = run_main(
-        capsys, "sets", "thesis-ch2", "--out", str(tmp_path / "s.json"), "--plot", "/no/p.png"
-    )
-    assert_one_line_error(code, err, "--plot")
+    code, _, err = run_main(capsys, "sets", "thesis-ch2", "--out", str(tmp_path / "new/s.json"),
+                            "--plot", str(tmp_path / "file/p.png"))  # fmt: skip
+    assert_one_line_error(code, err, "--plot", "is a regular file, not a folder")
+    assert calls == [] and sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_sets_creates_parents_after_the_design(capsys, monkeypatch, tmp_path):
+    calls = install_fake_design(monkeypatch)
+    out_json, png = tmp_path / "runs/a/s.json", tmp_path / "figs/p.png"
+    code, out, err = run_main(capsys, "sets", "thesis-ch2", "--out", str(out_json),
+                              "--plot", str(png))  # fmt: skip
+    assert code == 0, err
+    assert len(calls) == 1 and json.loads(out_json.read_text())["N"] == calls[0].N
+    assert png.read_bytes() == b"PNG"
+    created = f"created folders {tmp_path / 'runs'}/, {tmp_path / 'runs/a'}/, {tmp_path / 'figs'}/"
+    assert created in out.splitlines(), out
+
+
+def test_sets_failed_write_removes_the_folders_it_created(capsys, monkeypatch, tmp_path):
+    install_fake_design(monkeypatch, payload={"bad": float("nan")})
+    code, _, err = run_main(capsys, "sets", "thesis-ch2", "--out", str(tmp_path / "x/y/s.json"))
+    assert_one_line_error(code, err, "JSON")
+    assert list(tmp_path.iterdir()) == []
 
 
 # --------------------------------------------------------------------------- sets (fake design)
@@ -273,6 +297,59 @@ def test_unexpected_errors_keep_traceback(monkeypatch, tmp_path):
     install_fake_design(monkeypatch, error=RuntimeError("bug"))
     with pytest.raises(RuntimeError, match="bug"):
         main(["sets", "thesis-ch2", "--out", str(tmp_path / "s.json")])
+
+
+GAINS = ("--set", "design.K=[[-5.0384, -5.1384]]", "--set", "design.L=[[-0.1134], [-0.0943]]")
+#: Run by a subprocess: HiGHS (scipy's linprog, as lossympc.sets.lp calls it) replaced by a
+#: solver that fails, with the exception of FAIL, then ``lossympc sets`` (real design).
+SOLVER_FAILS = """
+import sys, types
+import lossympc.sets.lp as lp
+def linprog(*args, **kwargs):
+    {fail}
+lp.linprog = linprog
+from lossympc.cli import main
+raise SystemExit(main(sys.argv[1:]))
+"""
+
+
+def _solver_fails(tmp_path: Path, fail: str) -> subprocess.CompletedProcess:
+    argv = ["sets", "thesis-ch2", *GAINS, "--out", str(tmp_path / "runs/s.json")]
+    return subprocess.run([sys.executable, "-c", SOLVER_FAILS.format(fail=fail), *argv],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+
+
+def test_lp_failure_is_one_line_and_exit_2(capsys, monkeypatch, tmp_path):
+    """An LP the solver gives up on (status 4, numerical difficulties) raises LPError in the
+    set engine; the CLI prints it as one line and exits 2, writing nothing."""
+    from lossympc.sets import lp
+
+    def numerical_trouble(*args, **kwargs):
+        return types.SimpleNamespace(status=4, message="numerical trouble (injected)",
+                                     x=None, fun=None, success=False)  # fmt: skip
+
+    monkeypatch.setattr(lp, "linprog", numerical_trouble)
+    seen: list[BaseException] = []
+    one_line = __import__("lossympc.cli", fromlist=["_one_line"])._one_line
+    monkeypatch.setattr("lossympc.cli._one_line", lambda exc: seen.append(exc) or one_line(exc))
+    out_json = tmp_path / "runs/s.json"
+    code, _, err = run_main(capsys, "sets", "thesis-ch2", *GAINS, "--out", str(out_json))
+    assert_one_line_error(code, err, "LP failed", "numerical trouble (injected)")
+    assert len(seen) == 1 and isinstance(seen[0], lp.LPError), seen
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_lp_error_and_bug_from_a_subprocess(tmp_path):
+    """Through the interpreter (as the console script runs it): an LPError is one stderr line
+    and exit 2; a plain RuntimeError (a bug, not a lossympc error) keeps its traceback and
+    exits 1."""
+    proc = _solver_fails(tmp_path, 'raise lp.LPError("HiGHS gave up (injected)")')
+    assert_one_line_error(proc.returncode, proc.stderr, "HiGHS gave up (injected)")
+    proc = _solver_fails(tmp_path, 'raise RuntimeError("solver crashed (injected)")')
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback (most recent call last)" in proc.stderr
+    assert proc.stderr.rstrip().splitlines()[-1] == "RuntimeError: solver crashed (injected)"
+    assert "lossympc: error" not in proc.stderr and not (tmp_path / "runs").exists()
 
 
 def test_write_json_atomic_replaces(tmp_path):

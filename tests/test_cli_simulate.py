@@ -101,8 +101,8 @@ def test_out_must_be_a_folder(tmp_path, capsys):
     f.write_text("")
     code, _, err = run(capsys, "simulate", "mayne2005-tube", "--out", str(f))
     one_line_error(code, err, "is a file")
-    code, _, err = run(capsys, "simulate", "mayne2005-tube", "--out", str(tmp_path / "a" / "b"))
-    one_line_error(code, err, "does not exist")
+    code, _, err = run(capsys, "simulate", "mayne2005-tube", "--out", str(f / "b"))
+    one_line_error(code, err, f"'{f}' is a regular file, not a folder")
 
 
 def test_simulate_quadrotor_scenario_flights_are_seeded_per_episode(tmp_path, capsys):

@@ -1,5 +1,7 @@
 """Outputs are written only as regular files: device nodes, FIFOs, sockets and symbolic
-links at --out (or under it) are refused before any work, and nothing is changed."""
+links at --out (or under it) are refused before any work, and nothing is changed. Absent
+parent folders of --out are created (``mkdir -p``) after the checks, never inside a file or
+(without --force) a symbolic link, and removed again when the run is refused."""
 
 from __future__ import annotations
 
@@ -13,7 +15,10 @@ import pytest
 from lossympc._atomic_io import (
     OutputPathError,
     check_output_file,
+    folders_to_create,
+    make_dirs,
     read_regular_file,
+    remove_created,
     write_json_atomic,
 )
 from lossympc.cli import main
@@ -145,3 +150,72 @@ def test_atomic_writer_and_reader_refuse_special_files(tmp_path):
         check_output_file(link)
     check_output_file(link, replace_symlink=True)
     check_output_file(tmp_path / "absent")
+
+
+def test_simulate_and_sweep_create_absent_parents(tmp_path, capsys):
+    out = tmp_path / "runs" / "b"
+    code = main(["simulate", "thesis-ch2", "--out", str(out), *SMALL])
+    stdout, err = capsys.readouterr()
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == ["episodes.nc", "summary.parquet"]
+    assert f"created folder {tmp_path / 'runs'}/" in stdout.splitlines(), stdout
+    sweep = tmp_path / "sweeps" / "T"
+    code = main(["sweep", "thesis-ch2", *SMALL, "--grid", "network.sensor.T=2,3", "--no-plots",
+                 "--out", str(sweep)])  # fmt: skip
+    stdout, err = capsys.readouterr()
+    assert code == 0, err
+    assert (sweep / "sweep.parquet").is_file()
+    assert f"created folder {tmp_path / 'sweeps'}/" in stdout.splitlines(), stdout
+
+
+def test_refused_runs_leave_no_parent_folders(tmp_path, capsys):
+    """Bad input found before the run (a bad key) or inside it (x0 outside the feasible
+    region, found by the design in the campaign) leaves none of the folders it would make."""
+    far = ("--set", "simulation.x0=[100.0, 100.0]")
+    for extra in (("--set", "design.N=0"), (*far, "--workers", "1"), far):
+        code = main(["simulate", "thesis-ch2", "--out", str(tmp_path / "a/b/c"), *SMALL, *extra])
+        err = capsys.readouterr().err
+        assert code == 2 and len(err.splitlines()) == 1, err
+        assert list(tmp_path.iterdir()) == [], extra
+    code = main(["sweep", "thesis-ch2", *SMALL, "--grid", "design.N=0,1", "--out",
+                 str(tmp_path / "s/T")])  # fmt: skip
+    assert code == 2 and list(tmp_path.iterdir()) == [], capsys.readouterr().err
+
+
+def test_parents_never_made_in_a_file_or_through_a_link(tmp_path, capsys):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (tmp_path / "link").symlink_to(outside)
+    (tmp_path / "dangling").symlink_to(tmp_path / "nothing")
+    (tmp_path / "file").write_text("")
+    cases = [
+        ("link", "is a symbolic link; lossympc creates folders only inside real folders"),
+        ("dangling", "is a symbolic link to no folder"),
+        ("file", "is a regular file, not a folder"),
+    ]
+    for name, fragment in cases:
+        for args in (["sets", "thesis-ch2", *GAINS, "--out", f"{tmp_path / name}/new/s.json"],
+                     ["simulate", "thesis-ch2", *SMALL, "--out", f"{tmp_path / name}/new/b"]):
+            code = main(args)
+            err = capsys.readouterr().err
+            assert code == 2 and len(err.splitlines()) == 1, err
+            assert f"'{tmp_path / name}' {fragment}" in err, err
+    assert list(outside.iterdir()) == [] and not (tmp_path / "nothing").exists()
+    assert (tmp_path / "file").read_text() == ""
+    # --force accepts the link to a folder: the folders are made in the folder it points to
+    code = main(["sets", "thesis-ch2", *GAINS, "--out", f"{tmp_path}/link/new/s.json", "--force"])
+    assert code == 0, capsys.readouterr().err
+    assert (outside / "new" / "s.json").is_file()
+
+
+def test_folders_to_create_creates_nothing(tmp_path):
+    target = tmp_path / "a" / "b" / "c"
+    assert folders_to_create(target) == [tmp_path / "a", tmp_path / "a/b", target]
+    assert list(tmp_path.iterdir()) == []
+    assert make_dirs(target) == [tmp_path / "a", tmp_path / "a/b", target] and target.is_dir()
+    assert folders_to_create(target) == [] and make_dirs(target) == []
+    remove_created([tmp_path / "a", tmp_path / "a/b", target])
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "f").write_text("")
+    with pytest.raises(OutputPathError, match="is a regular file, not a folder"):
+        make_dirs(tmp_path / "f" / "x")

@@ -9,8 +9,10 @@ Outputs are regular files only: :func:`check_output_file` refuses a target that 
 device node, FIFO, socket or folder, and a symbolic link unless ``replace_symlink`` (the
 link itself is then replaced; a write never follows a link). :func:`check_output_dir` and
 :func:`ensure_dir` do the same for output folders and the folders inside them, so no write
-follows a symbolic link out of an output folder. Every writer goes through this module
-(:func:`atomic_path` checks its target).
+follows a symbolic link out of an output folder. Absent parents of an output are created
+like ``mkdir -p`` (:func:`make_dirs`), but only inside a real folder and only when the
+caller's checks have passed. Every writer goes through this module (:func:`atomic_path`
+checks its target).
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ def check_output_file(
     ``option`` names the path in the message (e.g. ``"--out"``)."""
     try:
         st = os.lstat(path)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # absent (a parent may be a file)
         return
     if stat.S_ISREG(st.st_mode) or (stat.S_ISLNK(st.st_mode) and replace_symlink):
         return
@@ -88,20 +90,98 @@ def check_output_file(
     raise OutputPathError(f"{option} {os.fspath(path)}: is {kind}{hint}")
 
 
+def folders_to_create(
+    folder: str | os.PathLike,
+    option: str = "--out",
+    *,
+    follow_symlink: bool = False,
+    shown: str | os.PathLike | None = None,
+) -> list[Path]:
+    """The absent folders (``folder`` included) that :func:`make_dirs` would create for
+    ``folder``, outermost first; ``[]`` when ``folder`` exists (whatever it is).
+
+    Checked like ``mkdir -p`` would need, but stricter: the nearest existing ancestor, in
+    which the first folder would be created, must be a real folder (a symbolic link to one
+    only with ``follow_symlink``, i.e. ``--force``); a regular file, a special file or a
+    link to anything else there raises :class:`OutputPathError` naming it. Nothing is
+    created. ``option`` and ``shown`` (default ``folder``: e.g. the file to be written in
+    it) name the path in the message (e.g. ``"--out runs/a/sets.json"``)."""
+    folder = Path(folder)
+    name = os.fspath(folder if shown is None else shown)
+    missing: list[Path] = []
+    p = folder
+    while not os.path.lexists(p):
+        missing.insert(0, p)
+        if p.parent == p:
+            break
+        p = p.parent
+    if not missing or p in missing:  # exists, or nothing of the path exists (cwd gone)
+        return missing
+    st = os.lstat(p)
+    if stat.S_ISDIR(st.st_mode):
+        return missing
+    first = missing[0]
+    if stat.S_ISLNK(st.st_mode):
+        if os.path.isdir(p):
+            if follow_symlink:
+                return missing
+            raise OutputPathError(
+                f"{option} {name}: '{p}' is a symbolic link; lossympc creates folders only "
+                f"inside real folders: add --force to create '{first}' in the folder it points "
+                "to, or pick another path"
+            )
+        raise OutputPathError(
+            f"{option} {name}: '{p}' is a symbolic link to no folder, so '{first}' cannot "
+            "be created; pick another path"
+        )
+    raise OutputPathError(
+        f"{option} {name}: '{p}' is {file_kind(st.st_mode)}, not a folder, so '{first}' "
+        "cannot be created in it; pick another path"
+    )
+
+
+def make_dirs(
+    folder: str | os.PathLike, option: str = "--out", *, follow_symlink: bool = False
+) -> list[Path]:
+    """Create ``folder`` and its absent parents, like ``mkdir -p`` but checked as in
+    :func:`folders_to_create` (never inside a file, a link only with ``follow_symlink``) and
+    one level at a time, each new level verified to be a real folder (a link that appears
+    meanwhile is refused, not followed). Return the folders created, outermost first (the
+    caller may remove them, innermost first, when the work that needed them fails)."""
+    created: list[Path] = []
+    for p in folders_to_create(folder, option, follow_symlink=follow_symlink):
+        try:
+            p.mkdir()
+            created.append(p)
+        except FileExistsError:
+            pass
+        st = os.lstat(p)
+        if not stat.S_ISDIR(st.st_mode):
+            raise OutputPathError(
+                f"{option} {folder}: '{p}' is {file_kind(st.st_mode)}, not a folder; lossympc "
+                "writes only into real folders: move it away or pick another path"
+            )
+    return created
+
+
+def remove_created(created: list[Path]) -> None:
+    """Remove the folders :func:`make_dirs` created, innermost first, where still empty."""
+    for p in reversed(created):
+        with contextlib.suppress(OSError):
+            p.rmdir()
+
+
 def check_output_dir(
     path: str | os.PathLike, option: str = "--out", *, follow_symlink: bool = False
 ) -> None:
-    """Raise :class:`OutputPathError` unless ``path`` is absent or a folder, and its parent
-    is a folder. A symbolic link to a folder is accepted only with ``follow_symlink``
-    (``--force``)."""
+    """Raise :class:`OutputPathError` unless ``path`` is a folder, or absent and creatable
+    (its absent parents included, see :func:`folders_to_create`). A symbolic link to a
+    folder is accepted only with ``follow_symlink`` (``--force``). Nothing is created."""
     path = Path(path)
     try:
         st = os.lstat(path)
-    except FileNotFoundError:
-        if not path.parent.is_dir():
-            raise OutputPathError(
-                f"{option} {path}: folder '{path.parent}' does not exist; create it first"
-            ) from None
+    except (FileNotFoundError, NotADirectoryError):
+        folders_to_create(path, option, follow_symlink=follow_symlink)
         return
     if stat.S_ISDIR(st.st_mode):
         return
@@ -116,15 +196,15 @@ def check_output_dir(
     raise OutputPathError(f"{option} {path}: is {kind}; give a folder for the results")
 
 
-def ensure_dir(path: str | os.PathLike, option: str = "output folder") -> Path:
-    """Create folder ``path`` if absent (its parent must exist); raise
-    :class:`OutputPathError` if it exists as anything but a real folder (a symbolic link
-    included: writes never follow a link out of an output folder)."""
+def ensure_dir(
+    path: str | os.PathLike, option: str = "output folder", *, follow_symlink: bool = False
+) -> Path:
+    """Create folder ``path`` if absent, with its absent parents (:func:`make_dirs`; a link
+    among the parents only with ``follow_symlink``); raise :class:`OutputPathError` if it
+    exists as anything but a real folder (a symbolic link included: writes never follow a
+    link out of an output folder)."""
     path = Path(path)
-    try:
-        path.mkdir()
-    except FileExistsError:
-        pass
+    make_dirs(path, option, follow_symlink=follow_symlink)
     st = os.lstat(path)
     if not stat.S_ISDIR(st.st_mode):
         raise OutputPathError(

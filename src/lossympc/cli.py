@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from lossympc import __version__
-from lossympc._atomic_io import atomic_path, write_text_atomic  # noqa: F401 (public here)
+from lossympc._atomic_io import (  # noqa: F401 (public here)
+    atomic_path,
+    file_kind,
+    folders_to_create,
+    make_dirs,
+    remove_created,
+    write_text_atomic,
+)
 from lossympc._atomic_io import check_output_dir as check_output_dir
 from lossympc._atomic_io import check_output_file as check_output_file
 from lossympc._atomic_io import write_json_atomic as _write_json_atomic
@@ -46,13 +53,50 @@ def _one_line(exc: BaseException) -> str:
 def _check_output_path(path: Path, option: str, force: bool = False) -> None:
     """Fail early (before long computations) when ``path`` cannot be written: it must be
     absent or a regular file (a symbolic link only with ``--force``, which replaces the link
-    itself), in an existing folder."""
+    itself), in a folder that exists or can be created (:func:`_make_parents`, after the
+    work; see :func:`~lossympc._atomic_io.folders_to_create`)."""
     if path.is_dir() and not path.is_symlink():
         raise LossyMPCError(f"{option} {path}: is a folder; give a file name, e.g. {path}/out.json")
     check_output_file(path, option, replace_symlink=force)
     parent = path.parent
-    if not parent.is_dir():
-        raise LossyMPCError(f"{option} {path}: folder '{parent}' does not exist; create it first")
+    if os.path.lexists(parent) and not parent.is_dir():
+        raise LossyMPCError(f"{option} {path}: '{parent}' is {file_kind(os.lstat(parent).st_mode)}"
+                            ", not a folder; pick another path")  # fmt: skip
+    folders_to_create(parent, option, follow_symlink=force, shown=path)
+
+
+def _make_parents(paths: Sequence[tuple[Path, str]], force: bool = False) -> list[Path]:
+    """Create the absent parent folders of the output files ``(path, option)`` (checked
+    by :func:`_check_output_path` before the work); return those created, outermost first."""
+    created: list[Path] = []
+    try:
+        for path, option in paths:
+            created += make_dirs(path.parent, option, follow_symlink=force)
+    except BaseException:
+        remove_created(created)
+        raise
+    return created
+
+
+def _say_created(folders: Sequence[Path]) -> None:
+    """Tell the user which folders an output needed and got created (``mkdir -p``)."""
+    folders = [f for f in folders if f.is_dir()]
+    if folders:
+        print("created folder" + ("s " if len(folders) > 1 else " ")
+              + ", ".join(f"{f}{os.sep}" for f in folders))  # fmt: skip
+
+
+def _written_with_parents(paths: Sequence[tuple[Path, str]], write: Callable[[], None],
+                          force: bool = False) -> list[Path]:  # fmt: skip
+    """Create the outputs' absent parent folders, then ``write()``; when it fails remove the
+    folders created (nothing is left behind). Return the folders created."""
+    created = _make_parents(paths, force)
+    try:
+        write()
+    except BaseException:
+        remove_created(created)
+        raise
+    return created
 
 
 def _check_plot_format(path: Path, option: str = "--plot") -> None:
@@ -72,7 +116,8 @@ def _add_force(p: argparse.ArgumentParser) -> None:
         "--force",
         action="store_true",
         help="accept an --out that is a symbolic link (a file link is replaced by the result, "
-        "a folder link is written into); device nodes, FIFOs and sockets are always refused",
+        "a folder link is written into), and absent parent folders to create inside a folder "
+        "reached by a link; device nodes, FIFOs and sockets are always refused",
     )
 
 
@@ -177,10 +222,16 @@ def _cmd_sets(args: argparse.Namespace) -> int:
         )
     design_from_scenario = _import_design()
     design = design_from_scenario(scenario)
-    write_json_atomic(args.out, design.to_json_dict(), args.force)
-    if args.plot is not None:
-        _save_atomic(args.plot, design.plot, args.force)
+    outputs = [(args.out, "--out")] + ([(args.plot, "--plot")] if args.plot is not None else [])
+
+    def write() -> None:
+        write_json_atomic(args.out, design.to_json_dict(), args.force)
+        if args.plot is not None:
+            _save_atomic(args.plot, design.plot, args.force)
+
+    created = _written_with_parents(outputs, write, args.force)
     print(design.summary())
+    _say_created(created)
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot is not None else ""))
     return 0
 
@@ -253,8 +304,10 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
 
 
 def _check_run_args(args: argparse.Namespace) -> None:
-    """The checks ``simulate`` and ``sweep`` share: --out, --episodes, --seed, Dask flags."""
+    """The checks ``simulate`` and ``sweep`` share: --out, --episodes, --seed, Dask flags.
+    Sets ``args.new_parents``: the absent parent folders of --out, created with it."""
     _check_out_dir(args.out, args.force)
+    args.new_parents = folders_to_create(args.out.parent, "--out", follow_symlink=args.force)
     if args.force and args.out.is_symlink():  # write into the folder the link points to
         args.out = Path(os.path.realpath(args.out))
     if args.episodes is not None and args.episodes < 1:
@@ -330,6 +383,7 @@ def _simulate_quadrotor(args: argparse.Namespace) -> int:
     episodes = args.episodes or 1
     seed = args.seed if args.seed is not None else int(scenario.seed)
     ds, summary = run_quadrotor_flights(scenario, episodes, seed)
+    make_dirs(args.out, "--out", follow_symlink=args.force)  # --out and its parents, checked
     write_results(args.out, ds, summary)
     infeasible = int((~ds["feasible"].values.astype(bool)).sum())
     wall = float(summary["wall_time"].sum())
@@ -339,6 +393,7 @@ def _simulate_quadrotor(args: argparse.Namespace) -> int:
         f"{wall:.2f} s wall"
     )
     print(f"infeasible outer solves: {infeasible}")
+    _say_created(args.new_parents)
     print(f"wrote {args.out / 'episodes.nc'} and {args.out / 'summary.parquet'}")
     return 0
 
@@ -415,6 +470,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 f"{ch['breaking_bounds_and_constraint']} of them broke a constraint"
             )
         files.append(out / "risk.json")
+    _say_created(args.new_parents)
     print("wrote " + ", ".join(str(f) for f in files[:-1]) + f" and {files[-1]}")
     return 0
 
@@ -479,6 +535,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         return 130
     ran = int((table["status"] == "ok").sum())
     print(f"{len(table)} point(s): {ran} ran, {len(table) - ran} without a design or feasible x0")
+    _say_created(args.new_parents)
     plots = table.attrs.get("plots", [])
     print(f"wrote {args.out / SWEEP_FILE}" + (f" and {len(plots)} plot(s)" if plots else ""))
     return 0
@@ -563,9 +620,11 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     out: Path = args.out
     check_output_dir(out, "--out")
+    new_parents = folders_to_create(out.parent, "--out")
     from lossympc.report.reproduce import reproduce
 
     path = reproduce(out, args.only, args.quick)
+    _say_created(new_parents)
     print(f"wrote {path}")
     return 0
 
@@ -583,7 +642,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from lossympc.bench import run_bench
 
     res = run_bench(quick=args.quick)
-    write_json_atomic(args.out, res, args.force)
+    created = _written_with_parents(
+        [(args.out, "--out")], lambda: write_json_atomic(args.out, res, args.force), args.force
+    )
     def f(v: Any) -> str:
         return "n/a" if v is None else f"{v:.1f}"
 
@@ -591,6 +652,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(f"{c['name']:36s} ours {f(c['project_us'])} us, raw daqp {f(c['daqp_us'])} us,"
               f" raw osqp {f(c['osqp_us'])} us, ratio vs daqp {c['ratio_vs_daqp']:.2f}")
     print(f"thesis-ch2 episodes per second (one core): {res['episodes_per_s']:.0f}")
+    _say_created(created)
     print(f"wrote {args.out}")
     return 0
 

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from lossympc._atomic_io import ensure_dir
 from lossympc.errors import LossyMPCError
 
 __all__ = ["run_hil"]
@@ -117,7 +118,7 @@ def run_hil(args: argparse.Namespace) -> int:
             "network is not built yet (use 'lossympc simulate' for it)"
         )
     _load(args)  # a bad scenario fails here, before any process starts or file is written
-    out.mkdir(exist_ok=True)
+    ensure_dir(out, "--out")  # with its absent parents (checked by _check_out_dir)
     log = out / "controller.jsonl"
     log.unlink(missing_ok=True)
     from lossympc.netloop.commands import _child_env

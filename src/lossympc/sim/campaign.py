@@ -98,7 +98,9 @@ from lossympc._atomic_io import (
     check_output_dir,
     check_output_file,
     ensure_dir,
+    make_dirs,
     read_regular_file,
+    remove_created,
     write_bytes_atomic,
     write_json_atomic,
 )
@@ -858,7 +860,7 @@ def run_campaign(
         check_output_file(folder / name, "--out: file")
     if os.path.lexists(folder / CHUNKS_DIR):
         ensure_dir(folder / CHUNKS_DIR, "--out: folder")  # a real folder, not a link
-    created = not folder.exists()
+    created = make_dirs(folder, "--out", follow_symlink=force)  # --out and absent parents
     ensure_dir(folder, "--out")
     try:
         with folder_lock(folder, LOCK_FILE, "campaign") as lock:
@@ -866,9 +868,7 @@ def run_campaign(
                 log(f"{folder}: took over the lock of PID {lock.stale_pid}, which has exited")
             return _run_campaign(problem, design, folder, episodes, seed, **kwargs)
     finally:
-        if created:  # a refused campaign leaves no empty folder behind
-            with contextlib.suppress(OSError):
-                folder.rmdir()
+        remove_created(created)  # a refused campaign leaves no empty folder behind
 
 
 def _run_campaign(

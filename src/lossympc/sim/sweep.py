@@ -56,7 +56,9 @@ from lossympc._atomic_io import (
     check_output_dir,
     check_output_file,
     ensure_dir,
+    make_dirs,
     read_regular_file,
+    remove_created,
     write_json_atomic,
 )
 from lossympc._lock import folder_lock
@@ -419,7 +421,7 @@ def run_sweep(
             f"--resume: {folder} does not exist, so there is no sweep to resume; run without "
             "--resume to start one"
         )
-    created = not folder.exists()
+    created = make_dirs(folder, "--out", follow_symlink=force)  # --out and absent parents
     ensure_dir(folder, "--out")
     try:
         with folder_lock(folder, LOCK_FILE, "sweep"):
@@ -429,9 +431,7 @@ def run_sweep(
                 progress=progress, plot=plot, log=log, tls=tls,
             )
     finally:
-        if created:
-            with contextlib.suppress(OSError):
-                folder.rmdir()
+        remove_created(created)  # where still empty: a refused sweep leaves nothing behind
 
 
 def _run_sweep(
