@@ -6,6 +6,9 @@ STAMP := $(VENV)/.installed
 .PHONY: run test lint bench clean browser docs
 
 $(STAMP): pyproject.toml
+	@echo "make: creating the virtual environment $(VENV) and installing lossympc into it"
+	@echo "make:   with pip (upgrade pip; lossympc -e '.[test,rotorpy,control,docs]' and its"
+	@echo "make:   dependencies from PyPI; a few minutes the first time)"
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test,rotorpy,control,docs]'
@@ -16,11 +19,19 @@ run: $(STAMP)
 	$(BIN)/lossympc sets thesis-ch2 --out out/thesis-ch2-sets.json --plot out/thesis-ch2-sets.png
 	$(BIN)/lossympc reproduce --out out
 
-# Debian's Chromium for the report's browser test; without root or network the test skips.
+# Debian's Chromium for the report's browser test (said before it installs); without root,
+# network or with CHROMIUM=no the test skips.
 browser:
-	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
-	  >/dev/null; } || echo "chromium unavailable: the browser test will be skipped"
+	@if command -v chromium >/dev/null 2>&1; then :; \
+	elif [ "$(CHROMIUM)" = no ] || [ "$$(id -u)" != 0 ]; then \
+	  echo "make: chromium not installed (needs root, or CHROMIUM=no): the browser test will be skipped"; \
+	else \
+	  echo "make: installing Debian's chromium with apt-get (system-wide, for the report's browser test;" \
+	    "make test CHROMIUM=no skips it)"; \
+	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
+	    >/dev/null && echo "make: installed $$(command -v chromium)"; } || \
+	  echo "make: chromium could not be installed: the browser test will be skipped"; \
+	fi
 
 # the documentation site into site/, every warning an error (tutorials run in pytest)
 docs: $(STAMP)
