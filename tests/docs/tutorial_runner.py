@@ -9,6 +9,8 @@ Blocks (fenced with three backticks at the start of a line):
   other lines are the output the page shows: each must match a line the commands printed,
   with every number read as "any number" (``...`` lines are skipped). Only ``lossympc``
   commands are allowed.
+- ``sh`` (only with ``sh=True``, e.g. the README's command list): each line is a command
+  (``\\`` continues it, ``#`` starts a comment), run like a console line; only ``lossympc``.
 
 Directives, as HTML comments on the line(s) right before a block (invisible on the site):
 
@@ -88,6 +90,25 @@ def console_commands(code: str) -> tuple[list[str], list[str]]:
     return commands, shown
 
 
+def sh_commands(code: str) -> list[str]:
+    """The commands of a ``sh`` block: one a line (``\\`` continues a line), blank and
+    comment-only lines left out (comments after a command are dropped by the shell split)."""
+    commands, current = [], ""
+    for raw in code.splitlines():
+        line = raw.strip()
+        if not current and (not line or line.startswith("#")):
+            continue
+        current = f"{current} {line}".strip()
+        if current.endswith("\\"):
+            current = current[:-1].rstrip()
+        else:
+            commands.append(current)
+            current = ""
+    if current:
+        raise ValueError(f"a sh line ends with '\\' and nothing follows: {current}")
+    return commands
+
+
 @dataclass
 class PageResult:
     """What :func:`run_page` did."""
@@ -96,6 +117,7 @@ class PageResult:
     skipped: list[tuple[int, str]] = field(default_factory=list)
     namespace: dict = field(default_factory=dict)
     output: str = ""
+    commands: list[str] = field(default_factory=list)  # the command lines run, as run
 
 
 def _apply(block: Block) -> tuple[str, str | None]:
@@ -118,21 +140,40 @@ def _apply(block: Block) -> tuple[str, str | None]:
     return code, None
 
 
-def run_page(path: Path, folder: Path) -> PageResult:
-    """Run every block of ``path`` in order with ``folder`` as the working directory."""
+def _run_command(command: str, where: str, comments: bool = False) -> str:
+    """Run one ``lossympc ...`` line through :func:`lossympc.cli.main` (must exit 0); return
+    what it printed (stdout and stderr)."""
     from lossympc.cli import main
 
+    args = [os.path.expandvars(a) for a in shlex.split(command, comments=comments)]
+    if args[0] != "lossympc":
+        raise AssertionError(f"{where}: only lossympc commands run: {command}")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        rc = main(args[1:])
+    assert rc == 0, f"{where}: `{command}` exited {rc}:\n{out.getvalue()}"
+    return out.getvalue()
+
+
+def run_page(path: Path, folder: Path, *, sh: bool = False) -> PageResult:
+    """Run every block of ``path`` in order with ``folder`` as the working directory."""
+    return run_text(path.read_text(encoding="utf-8"), path.name, folder, sh=sh)
+
+
+def run_text(text: str, name: str, folder: Path, *, sh: bool = False) -> PageResult:
+    """Run every block of the Markdown ``text`` (called ``name`` in messages) in order with
+    ``folder`` as the working directory; ``sh``: run ``sh`` blocks too."""
     result = PageResult(namespace={"__name__": "__tutorial__"})
-    text = path.read_text(encoding="utf-8")
     old_cwd, old_env = os.getcwd(), dict(os.environ)
     os.chdir(folder)
     try:
         for block in parse_blocks(text):
             title = _TITLE.search(block.info)
-            if not (block.lang in ("python", "console") or title):
+            langs = ("python", "console", "sh") if sh else ("python", "console")
+            if not (block.lang in langs or title):
                 continue
             code, reason = _apply(block)
-            where = f"{path.name}:{block.line}"
+            where = f"{name}:{block.line}"
             if reason is not None:
                 result.skipped.append((block.line, reason))
                 continue
@@ -140,18 +181,16 @@ def run_page(path: Path, folder: Path) -> PageResult:
                 Path(title.group(1)).write_text(code + "\n", encoding="utf-8")
             elif block.lang == "python":
                 exec(compile(code, where, "exec"), result.namespace)
+            elif block.lang == "sh":
+                for command in sh_commands(code):
+                    result.output += _run_command(command, where, comments=True)
+                    result.commands.append(command)
             else:
                 commands, shown = console_commands(code)
                 printed = io.StringIO()
                 for command in commands:
-                    args = [os.path.expandvars(a) for a in shlex.split(command)]
-                    if args[0] != "lossympc":
-                        raise AssertionError(f"{where}: only lossympc commands run: {command}")
-                    out = io.StringIO()
-                    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
-                        rc = main(args[1:])
-                    printed.write(out.getvalue())
-                    assert rc == 0, f"{where}: `{command}` exited {rc}:\n{out.getvalue()}"
+                    printed.write(_run_command(command, where))
+                    result.commands.append(command)
                 lines = {_normal(x) for x in printed.getvalue().splitlines()}
                 for want in shown:
                     assert _normal(want) in lines, (
