@@ -467,7 +467,8 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
 
     Both go to temporary files in ``out_dir`` first and are renamed only when both are
     complete; on any error the temporary files are removed and existing results stay.
-    ``out_dir`` is created if its parent exists.
+    ``out_dir`` and its absent parents are created (``_atomic_io.ensure_dir``: never
+    through a link or inside a file).
     """
     folder = Path(out_dir)
     check_output_dir(folder, "--out")  # a real folder, results regular files (no links)
