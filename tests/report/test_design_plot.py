@@ -95,3 +95,78 @@ def test_plot_design_is_headless(tmp_path):
         before = plt.get_fignums()
         plot_design(_fake(2, ("E",)), tmp_path / "h2.png")
         assert plt.get_fignums() == before
+
+
+# ---------------------------------------------------------------- what a reader sees
+
+
+def _legend_texts(ax) -> list[str]:
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_output_feedback_design_labels_the_estimate_and_the_real_initial_state():
+    from lossympc.report.design_plot import design_figure
+
+    d = _fake(2, ("O", "E", "S", "X_f"), np.array([1.96, 1.9]))
+    d.L = np.ones((2, 1))
+    d.info["x0_state"] = [2.0, 2.0]
+    texts = _legend_texts(design_figure(d).axes[1])
+    assert any(t.startswith("x̂₀ = (1.96, 1.9)") for t in texts), texts
+    assert any(t.startswith("x₀ = (2, 2)") for t in texts), texts
+    # a state-feedback design's info x0 is the real state: no hat
+    s = _fake(2, ("Z", "X_f"), np.array([1.0, -1.0]))
+    texts = _legend_texts(design_figure(s).axes[1])
+    assert any(t.startswith("x₀ = (1, -1)") for t in texts) and not any("x̂" in t for t in texts)
+
+
+def test_real_design_records_the_real_x0_beside_the_estimate():
+    from lossympc.control.design import design_from_scenario
+    from lossympc.scenarios import load_scenario
+
+    sc = load_scenario("thesis-ch2")  # e0 = (0.04, 0.1): x̂0 = (1.96, 1.9) != x0
+    d = design_from_scenario(sc)
+    assert d.info["x0_state"] == [2.0, 2.0]
+    assert np.allclose(d.info["x0"], np.asarray(sc.x0) - np.asarray(sc.e0))
+
+
+def test_E_and_O_differ_in_outline_and_pattern_even_where_they_coincide():
+    from matplotlib.patches import Polygon as MplPolygon
+
+    from lossympc.report.design_plot import design_figure
+
+    d = _fake(2, ("O", "E", "X_f"))
+    d.sets["E"] = d.sets["O"]  # the same set twice: only the styles tell them apart
+    ax = design_figure(d).axes[0]
+    patches = {p.get_label(): p for p in ax.patches if isinstance(p, MplPolygon)}
+    e = next(p for k, p in patches.items() if k.startswith("E"))
+    o = next(p for k, p in patches.items() if k.startswith("O"))
+    assert (e.get_linestyle(), e.get_hatch()) != (o.get_linestyle(), o.get_hatch())
+    assert e.get_hatch() and e.get_facecolor()[3] == 0  # E on top, unfilled: O shows through
+    assert ax.patches.index(e) > ax.patches.index(o)
+
+
+@pytest.mark.parametrize("scale, inset", [(1e-3, True), (1.0, False)])
+def test_a_small_S_gets_a_marker_and_an_inset(scale, inset):
+    from lossympc.report.design_plot import design_figure
+
+    d = _fake(2, ("O", "E", "S", "X_f"))
+    d.sets["S"] = _inv(Polytope.from_box([-scale, -scale], [scale, scale]))
+    ax = design_figure(d).axes[1]
+    assert (len(ax.child_axes) == 1) is inset
+    assert any("S (small" in t for t in _legend_texts(ax)) is inset
+    if inset:  # the inset frames S itself
+        lo, hi = ax.child_axes[0].get_xlim()
+        assert -2 * scale < lo < -scale and scale < hi < 2 * scale
+
+
+def test_legends_sit_outside_the_sets(tmp_path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from lossympc.report.design_plot import design_figure
+
+    fig = design_figure(_fake(2, ("O", "E", "S", "X_f"), np.array([2.0, -1.0])))
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()
+    for ax in fig.axes[:2]:
+        leg, box = ax.get_legend().get_window_extent(r), ax.get_window_extent(r)
+        assert not leg.overlaps(box), (leg, box)

@@ -435,6 +435,8 @@ def design_dropout_output_feedback(
         "erpi_tau": erpi_tau,
     }
     xhat0 = None if x0 is None else np.asarray(x0, float) - (0 if e0 is None else np.asarray(e0))
+    if x0 is not None:  # info["x0"] is the OCP's start x̂0; keep the real state beside it
+        info["x0_state"] = np.asarray(x0, float).reshape(-1).tolist()
     if e0 is not None and E0 is None:
         E0 = Polytope.from_point(np.asarray(e0, dtype=float))
     sets = None
@@ -592,6 +594,8 @@ def design_output_feedback_tube(A, B, C, W, V, X, U, Q, R, N, *, K=None, L=None,
     K, L = _convention(K, L, gain_convention)
     info: dict[str, Any] = {}
     xhat0 = None if x0 is None else np.asarray(x0, float) - (0 if e0 is None else np.asarray(e0))
+    if x0 is not None:  # info["x0"] is the OCP's start x̂0; keep the real state beside it
+        info["x0_state"] = np.asarray(x0, float).reshape(-1).tolist()
     if e0 is not None and E0 is None:
         E0 = Polytope.from_point(np.asarray(e0, dtype=float))
     sets = None

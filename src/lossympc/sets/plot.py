@@ -135,6 +135,8 @@ def plot_set(
     fill: bool = True,
     label: str | None = None,
     linewidth: float = 1.2,
+    linestyle: Any = "-",
+    hatch: str | None = None,
     **kwargs: Any,
 ) -> Any:
     """Draw ``S`` (Polytope, Zonotope, anything with vertices or a support function, or an
@@ -143,7 +145,9 @@ def plot_set(
     2-D: filled polygon, or a segment / marker for a flat set. 3-D: the hull's facets
     (pass an axes made with ``projection="3d"``; one is made when ``ax`` is None).
     Higher dimensions: ``projection`` names 2 or 3 coordinates (default the first two).
-    Extra keyword arguments go to the matplotlib artist.
+    ``linestyle`` styles the outline (or the segment of a flat set) and ``hatch`` fills a
+    2-D polygon with a pattern (e.g. ``"//"``), so sets that overlap stay distinguishable
+    without relying on colour. Extra keyword arguments go to the matplotlib artist.
     """
     n = S.shape[1] if isinstance(S, np.ndarray) else S.dim
     if projection is None:
@@ -173,12 +177,13 @@ def plot_set(
         t = (V - mean) @ U[:, 0]
         ends = mean + np.outer([t.min(), t.max()], U[:, 0])
         ax.plot(*ends.T, color=edge, linewidth=max(linewidth, 2.0), label=label,
-                solid_capstyle="round", **kwargs)
+                linestyle=linestyle, solid_capstyle="round", **kwargs)
     elif d == 2:
         from matplotlib.patches import Polygon as MplPolygon
 
         patch = MplPolygon(_ordered_polygon(V), closed=True, facecolor=face, edgecolor=edge,
-                           linewidth=linewidth, label=label, **kwargs)
+                           linewidth=linewidth, linestyle=linestyle, hatch=hatch, label=label,
+                           **kwargs)
         ax.add_patch(patch)
         ax.autoscale_view()
     else:
@@ -191,7 +196,7 @@ def plot_set(
         else:
             faces = _facets_3d(V)
         coll = Poly3DCollection(faces, facecolor=face, edgecolor=edge, linewidth=linewidth,
-                                label=label, **kwargs)
+                                linestyle=linestyle, label=label, **kwargs)
         ax.add_collection3d(coll)
     if d == 3:  # 3-D collections do not update the data limits themselves
         ax.auto_scale_xyz(*np.column_stack([V.min(axis=0), V.max(axis=0)]), had_data=had_data)
