@@ -95,7 +95,8 @@ def test_report_in_headless_chromium(quick_report: Path, tmp_path: Path) -> None
         exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=15000",
-        "--dump-dom", (quick_report / "report.html").as_uri(),
+        "--window-size=1400,1000", "--hide-scrollbars", "--dump-dom",
+        (quick_report / "report.html").as_uri(),
     ]
     dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
     m = re.search(r'data-images="(\d+)" data-images-ok="(\d+)" data-tables="(\d+)"', dom)
@@ -103,3 +104,28 @@ def test_report_in_headless_chromium(quick_report: Path, tmp_path: Path) -> None
     images, ok, tables = map(int, m.groups())
     assert images >= 4 and ok == images, f"{images - ok} of {images} images did not decode"
     assert tables >= 3
+    widths = re.search(r'data-scroll-width="(\d+)" data-client-width="(\d+)" '
+                       r'data-doc-scroll-width="(\d+)" data-doc-client-width="(\d+)"', dom)
+    assert widths, "the page did not report its widths"
+    sw, cw, dsw, dcw = map(int, widths.groups())
+    assert 1000 <= dcw <= 1400, f"the window is not 1400 px wide ({dcw} px)"
+    assert sw <= cw and dsw <= dcw, f"the page scrolls sideways at 1400 px: {sw} > {cw} or " \
+        f"{dsw} > {dcw} (a table or figure wider than the page)"
+    ids = re.search(r'data-ids="(\d+)" data-ids-unique="(\d+)"', dom)
+    assert ids and ids.group(1) == ids.group(2), f"duplicate element ids: {ids and ids.groups()}"
+
+
+def test_report_tables_are_whole_rounded_and_plain(quick_report: Path) -> None:
+    """No cell cut with an ellipsis, no 17-digit float, no raw JSON object, no literal
+    Markdown backticks, one id per heading."""
+    page = (quick_report / "report.html").read_text()
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", page, flags=re.S)
+    assert cells
+    assert not [c for c in cells if c.endswith("…")], "a table cell is cut with '…'"
+    long_floats = [c for c in cells if re.search(r"\d\.\d{7,}", c)]
+    assert not long_floats, long_floats[:3]
+    assert not [c for c in cells if c.lstrip().startswith("{&quot;")], "raw JSON in a table"
+    text = re.sub(r"<[^>]+>", "", re.sub(r"<(script|style).*?</\1>", "", page, flags=re.S))
+    assert "`" not in text, text[max(0, text.index("`") - 60):text.index("`") + 60]
+    ids = re.findall(r'<h\d id="([^"]+)"', page)
+    assert len(ids) == len(set(ids)), sorted({i for i in ids if ids.count(i) > 1})

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ..sim.sweep import metric_label
 from .html import Claim, Report
 from .progress import quiet
 
@@ -130,11 +131,13 @@ def run_campaigns(
         "no invariant set) or with x0 outside the feasible region. Gains: "
         + ("K and L of the base design at every point (quick mode)." if cfg.fixed_gains
            else "searched at every point, as `lossympc sets` does.")
-        + f" Command: lossympc sweep thesis-ch2 --grid {grids[0]} --grid {grids[1]} "
-        f"--episodes {cfg.sweep_episodes} --out DIR"
+        + f" Command: `lossympc sweep thesis-ch2 --grid {grids[0]} --grid {grids[1]} "
+        f"--episodes {cfg.sweep_episodes} --out DIR`"
     )
     for rel, metric in figs:
-        report.figure(rel, f"{metric} against the dropout bounds")
+        report.figure(rel, f"{metric_label(metric).capitalize()} against the dropout bounds; "
+                      "one line (own marker and dash) per value of the other bound. Points "
+                      "without a design are red × at the bottom.")
     rows = []
     for _, r in table.iterrows():
         rows.append({

@@ -37,8 +37,33 @@ class Ch2Config:
 QUICK = Ch2Config(episodes=40, long_episodes=40)
 
 
-def _fmt_matrix(M: np.ndarray) -> str:
+def _override_matrix(M: np.ndarray) -> str:
+    """``M`` as a ``--set`` value (JSON, 5 decimals: what Group B runs with)."""
     return json.dumps(np.round(np.asarray(M, float), 5).tolist())
+
+
+def _fmt_matrix(M: np.ndarray) -> str:
+    """A gain matrix to 3 significant digits, rows separated by ``;`` (MATLAB style)."""
+    rows = np.atleast_2d(np.asarray(M, float))
+    return "[" + "; ".join(" ".join(f"{v:.3g}" for v in r) for r in rows) + "]"
+
+
+def _fmt_gain_search(info: dict[str, Any]) -> str:
+    """One sentence for the design's gain search (``design.info['gain_search']``)."""
+    g = info.get("gain_search")
+    if not g:
+        return "none: K and L given by the scenario"
+    chosen = dict(g.get("chosen", {}))
+    tight = chosen.pop("tightening", None)
+    feas = chosen.pop("x0_feasible", None)
+    knobs = ", ".join(f"{k} = {v:.3g}" if isinstance(v, float) else f"{k} = {v}"
+                      for k, v in chosen.items() if v is not None)
+    text = f"{g.get('evaluations', '?')} candidates searched; chosen {knobs or 'the default'}"
+    if isinstance(tight, float):
+        text += f", tightening {tight:.3g}"
+    if feas is not None:
+        text += ", x0 feasible" if feas else ", x0 not feasible"
+    return text
 
 
 def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *,
@@ -59,7 +84,7 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
     K, L = design_a.K, design_a.L
     sc_b = load_scenario(
         "thesis-ch2-groupB",
-        [f"design.K={_fmt_matrix(K)}", f"design.L={_fmt_matrix(L)}"],
+        [f"design.K={_override_matrix(K)}", f"design.L={_override_matrix(L)}"],
     )
     design_b = design_from_scenario(sc_b)
     log("designs of Group A and Group B done")
@@ -70,59 +95,72 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
     log(f"{cfg.episodes} episodes per group done")
 
     figs = []
+    # thesis-ch2 is dimensionless (section 2.5 gives no units): say so on every axis
+    xlo, xhi = _box(design_a.X if design_a.X is not None else sc_a.X, 2)
+    ulo, uhi = _box(design_a.U if design_a.U is not None else sc_a.U, 1)
     # Figure 2.3: GRPI set O, E, and the estimation error trajectory
-    fig, ax = plt.subplots(figsize=(6, 5))
-    design_a.sets["E"].set.plot(ax=ax, color="0.85", label="E (every reachable error)")
-    design_a.sets["O"].set.plot(ax=ax, color="0.6", label="O (GRPI, phase starts)")
+    fig, ax = plt.subplots(figsize=(8.5, 5.5))
+    # O filled, E on top hatched and unfilled: where they coincide (they often do) both show
+    design_a.sets["O"].set.plot(ax=ax, color="0.6", edgecolor="k",
+                                label="O (GRPI, phase starts)")  # fmt: skip
+    design_a.sets["E"].set.plot(ax=ax, color="tab:red", fill=False, linestyle="--",
+                                hatch="//", linewidth=1.8,
+                                label="E (every reachable error; O ⊆ E)")  # fmt: skip
     e = np.vstack([ep_a["x"] - ep_a["xhat"], ep_a["x_final"] - ep_a["xhat_final"]])
-    ax.plot(e[:, 0], e[:, 1], "b.-", lw=0.8, ms=3, label="e_k = x_k - x̂_k")
+    ax.plot(e[:, 0], e[:, 1], "b.-", lw=0.8, ms=3, label="e_k = x_k − x̂_k")
     ax.plot(*e[0], "ko", label="e_0")
-    ax.set_xlabel("e1")
-    ax.set_ylabel("e2")
-    ax.legend(fontsize=8)
+    ax.set_xlabel("e1 (–, dimensionless)")
+    ax.set_ylabel("e2 (–)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("Fig. 2.3: GRPI set of the estimation error")
     figs.append(_save(fig, out, "ch2_fig2_3_grpi.png", plt))
 
     # Figure 2.4: real, estimated and nominal states
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     k = np.arange(len(ep_a["x"]))
     for i, axi in enumerate(axes):
         axi.plot(k, ep_a["x"][:, i], "k-", label="real x")
         axi.plot(k, ep_a["xhat"][:, i], "b--", label="estimated x̂")
         axi.plot(k, ep_a["xbar"][:, i], "r:", label="nominal x̄")
-        axi.set_xlabel("k")
-        axi.set_ylabel(f"x{i + 1}")
+        _bounds(axi, xlo[i], xhi[i], f"X bound on x{i + 1}")
+        axi.set_xlabel("time step k")
+        axi.set_ylabel(f"x{i + 1} (–)")
         axi.legend(fontsize=8)
     axes[0].set_title("Fig. 2.4: state trajectories (Group A)")
     figs.append(_save(fig, out, "ch2_fig2_4_states.png", plt))
 
     # Figure 2.5: estimation error of Group A vs Group B
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     e_b = ep_b["x"] - ep_b["xhat"]
     for i, axi in enumerate(axes):
         axi.plot(k, e[:-1, i], "b-", label="Group A (S-C dropouts)")
         axi.plot(k, e_b[:, i], "r--", label="Group B (no S-C dropouts)")
         drops = np.flatnonzero(~ep_a["y_received"])
         axi.plot(drops, np.zeros_like(drops, dtype=float), "kx", ms=4, label="S-C dropout (A)")
-        axi.set_xlabel("k")
-        axi.set_ylabel(f"e{i + 1}")
+        axi.set_xlabel("time step k")
+        axi.set_ylabel(f"e{i + 1} = x{i + 1} − x̂{i + 1} (–)")
         axi.legend(fontsize=8)
     axes[0].set_title("Fig. 2.5: estimation error comparison")
     figs.append(_save(fig, out, "ch2_fig2_5_error.png", plt))
 
-    # Figure 2.6: real states and inputs of A vs B
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    # Figure 2.6: real states and inputs of A vs B (two rows, so each panel is wide)
+    fig, axd = plt.subplot_mosaic([["x1", "x2"], ["u", "u"]], figsize=(12, 8))
     for i in range(2):
-        axes[i].plot(k, ep_a["x"][:, i], "b-", label="Group A")
-        axes[i].plot(k, ep_b["x"][:, i], "r--", label="Group B")
-        axes[i].set_ylabel(f"x{i + 1}")
-    axes[2].step(k, ep_a["u"][:, 0], "b-", where="post", label="Group A")
-    axes[2].step(k, ep_b["u"][:, 0], "r--", where="post", label="Group B")
-    axes[2].set_ylabel("u")
-    for axi in axes:
-        axi.set_xlabel("k")
-        axi.legend(fontsize=8)
-    axes[0].set_title("Fig. 2.6: real states and inputs")
+        axi = axd[f"x{i + 1}"]
+        axi.plot(k, ep_a["x"][:, i], "b-", label="Group A")
+        axi.plot(k, ep_b["x"][:, i], "r--", label="Group B")
+        _bounds(axi, xlo[i], xhi[i], "X bound")
+        axi.set_ylabel(f"x{i + 1} (–)")
+    axu = axd["u"]
+    axu.step(k, ep_a["u"][:, 0], "b-", where="post", label="Group A")
+    axu.step(k, ep_b["u"][:, 0], "r--", where="post", label="Group B")
+    _bounds(axu, ulo[0], uhi[0], "U bound")
+    axu.set_ylabel("u applied (–)")
+    for axi in axd.values():
+        axi.set_xlabel("time step k")
+        axi.legend(fontsize=9)
+        axi.grid(alpha=0.3)
+    axd["x1"].set_title("Fig. 2.6: real states and inputs")
     figs.append(_save(fig, out, "ch2_fig2_6_inputs.png", plt))
 
     # Convergence (Theorem 5): the same episodes, run for long_steps
@@ -130,8 +168,8 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
     ds_la, _ = simulate(load_scenario("thesis-ch2", longer), cfg.long_episodes, cfg.seed,
                         design=design_a)  # fmt: skip
     ds_lb, _ = simulate(
-        load_scenario("thesis-ch2-groupB", [*longer, f"design.K={_fmt_matrix(K)}",
-                                            f"design.L={_fmt_matrix(L)}"]),
+        load_scenario("thesis-ch2-groupB", [*longer, f"design.K={_override_matrix(K)}",
+                                            f"design.L={_override_matrix(L)}"]),
         cfg.long_episodes, cfg.seed, design=design_b,
     )  # fmt: skip
     ES = design_a.sets["E"].set.minkowski_sum(design_a.sets["S"].set)
@@ -141,8 +179,8 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
     for xe in ds_la["x"].values[:10]:
         axes[0].plot(xe[:, 0], xe[:, 1], "-", lw=0.7)
     axes[0].plot(*sc_a.x0, "ko", label="x0")
-    axes[0].set_xlabel("x1")
-    axes[0].set_ylabel("x2")
+    axes[0].set_xlabel("x1 (–)")
+    axes[0].set_ylabel("x2 (–)")
     axes[0].legend(fontsize=8)
     axes[0].set_title(f"Group A, 10 episodes of {cfg.long_steps} steps")
     kk = np.arange(cfg.long_steps)
@@ -153,8 +191,8 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
         axes[1].fill_between(kk, np.percentile(nx, 5, axis=0), np.percentile(nx, 95, axis=0),
                              color=style, alpha=0.15, label=f"{name} 5-95 %")  # fmt: skip
     axes[1].axvline(sc_a.steps, color="k", ls=":", label=f"the thesis' {sc_a.steps} steps")
-    axes[1].set_xlabel("k")
-    axes[1].set_ylabel("|x_k|∞")
+    axes[1].set_xlabel("time step k")
+    axes[1].set_ylabel("‖x_k‖∞ (–)")
     axes[1].legend(fontsize=8)
     axes[1].set_title("Convergence to E ⊕ S (Theorem 5)")
     figs.append(_save(fig, out, "ch2_convergence.png", plt))
@@ -168,7 +206,9 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
         f"Scenario thesis-ch2 (section 2.5); {cfg.episodes} episodes of "
         f"{sc_a.steps} steps per group, seed {cfg.seed}; figures show episode "
         f"{cfg.figure_episode}. The thesis gives no K or L: the design step searched "
-        "them (see 'Parameters')."
+        "them (see 'Parameters'). The example is dimensionless (section 2.5 gives no units): "
+        "axes marked (–); time is the step index k. Grey dash-dot lines are the bounds of X "
+        "and U."
     )
     report.heading("Parameters we had to choose", 3)
     report.table(
@@ -176,10 +216,10 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
             {"parameter": "K", "value": _fmt_matrix(K),
              "how": design_a.info.get("gain_search", {}).get("parametrization", "given")},
             {"parameter": "L", "value": _fmt_matrix(L), "how": "same search (A1 = A + L C)"},
-            {"parameter": "gain search", "value": json.dumps(
-                design_a.info.get("gain_search", {}).get("chosen", {})), "how": "smallest "
+            {"parameter": "gain search", "value": _fmt_gain_search(design_a.info),
+             "how": "smallest "
              "tightening among candidates with x0 feasible"},
-            {"parameter": "ERPI dwell", "value": str(design_a.info.get("erpi_tau")),
+            {"parameter": "ERPI dwell", "value": str(design_a.info.get("erpi_tau", "—")),
              "how": "re-optimizing controller: S must absorb 1 reception then T+ losses"},
             {"parameter": "W, V", "value": "boxes ±0.001, ±0.01",
              "how": "outer boxes of the thesis' 2-norm balls"},
@@ -200,6 +240,24 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
     report.heading("Claims of section 2.5", 3)
     report.claims(res["claims"])
     return {"rows": rows, "K": K.tolist(), "L": L.tolist(), **res["numbers"]}
+
+
+def _box(P: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box ``(lo, hi)`` of polytope ``P`` (``±inf`` where unknown or unbounded)."""
+    try:
+        lo, hi = P.bounding_box()
+        return np.asarray(lo, float), np.asarray(hi, float)
+    except Exception:  # noqa: BLE001 - a figure without constraint lines, never a failure
+        return np.full(n, -np.inf), np.full(n, np.inf)
+
+
+def _bounds(ax: Any, lo: float, hi: float, label: str) -> None:
+    """Draw the constraint ``lo <= . <= hi`` as grey dash-dot lines (finite ends only)."""
+    first = True
+    for v in (lo, hi):
+        if np.isfinite(v):
+            ax.axhline(v, color="0.4", ls="-.", lw=1, label=label if first else None)
+            first = False
 
 
 def _save(fig: Any, out: Path, name: str, plt: Any) -> str:

@@ -224,9 +224,10 @@ def _bisect(cfg: Ch3Config) -> dict[str, Any]:
             "evaluations": evals, "duration": duration, "tol": cfg.bisect_tol}  # fmt: skip
 
 
-def _short(msg: str, n: int = 110) -> str:
-    msg = " ".join(msg.split())
-    return msg if len(msg) <= n else msg[: n - 1] + "…"
+def _short(msg: str, n: int = 0) -> str:
+    """``msg`` on one line, whole: the report's tables wrap long cells, they never cut them
+    (``n`` is kept for callers and ignored)."""
+    return " ".join(msg.split())
 
 
 # ----------------------------------------------------------------------------- gains
@@ -279,6 +280,24 @@ def _mark(ax: Any, run: _Run) -> None:
         ax.axvline(t_div, color="m", ls="--", lw=0.8)
 
 
+def _why_blank(runs: list[_Run]) -> str:
+    """Caption sentences for what a figure of ``runs`` does not show, and why (empty panels
+    of failed designs, curves that stop at a divergence, the marker lines)."""
+    notes = []
+    for run in runs:
+        name = LABEL[run.scheme]
+        if not run.ok:
+            notes.append(f"{name}: no curve, the offline design fails (message in the table)")
+            continue
+        t_div, t_inf = run.get("diverged_time"), run.get("first_infeasible_time")
+        if not math.isnan(t_div):
+            notes.append(f"{name}: diverged at {t_div:.2f} s (magenta dashed line); the "
+                         "curve stops or leaves the axes there")  # fmt: skip
+        if not math.isnan(t_inf):
+            notes.append(f"{name}: first infeasible solve at {t_inf:.2f} s (black dotted line)")
+    return (" " + "; ".join(notes) + ".") if notes else ""
+
+
 def _fig_regulation(bound: float, runs: list[_Run], out: Path, plt: Any, dpi: int) -> str:
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for run in runs:
@@ -309,7 +328,12 @@ def _fig_tracking(ratio: int, runs: list[_Run], out: Path, plt: Any, dpi: int,
                              squeeze=False)  # fmt: skip
     for j, run in enumerate(runs):
         axes[0, j].set_title(LABEL[run.scheme] + ("" if run.ok else " (design fails)"))
-        if not run.ok:
+        if not run.ok:  # say why the column is empty, in the panels themselves
+            for i in range(3):
+                axes[i, j].text(0.5, 0.5, "not flown:\nthe offline design fails\n(see the table)",
+                                transform=axes[i, j].transAxes, ha="center", va="center",
+                                color="0.4", fontsize=9)  # fmt: skip
+            axes[-1, j].set_xlabel("t (s)")
             continue
         t = run.ds["t"].values
         if rotational:
@@ -812,12 +836,13 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL, *,
     reg_figs = []
     for b in cfg.regulation_bounds:
         group = [r for r in runs if r.case == "regulation" and r.bound == b]
-        reg_figs.append((b, _fig_regulation(b, group, out, plt, cfg.dpi)))
+        reg_figs.append((b, _fig_regulation(b, group, out, plt, cfg.dpi), _why_blank(group)))
     trk_figs = []
     for ratio in cfg.tracking_ratios:
         group = [r for r in runs if r.case == "tracking" and r.ratio == ratio]
         trk_figs.append((ratio, _fig_tracking(ratio, group, out, plt, cfg.dpi, False),
-                         _fig_tracking(ratio, group, out, plt, cfg.dpi, True)))  # fmt: skip
+                         _fig_tracking(ratio, group, out, plt, cfg.dpi, True),
+                         _why_blank(group)))  # fmt: skip
     timings["figures"] = time.perf_counter() - t0
     log("figures done")
     claims = _claims(runs, bis, gains, params, limits)
@@ -849,10 +874,11 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL, *,
         f"{np.round(zk['gain'], 4).tolist()}; keeping R_z = 0.001, the closest is b_z = "
         f"{zr['b_z']:.4g} with {np.round(zr['gain'], 4).tolist()}. lossympc uses dlqr's K.")
     report.heading("3.4.1 Regulation with different models", 3)
-    for b, rel in reg_figs:
+    for b, rel, why in reg_figs:
         num = _REG_FIGS.get(b)
         report.figure(rel, f"{'Fig. ' + num + ' — ' if num else ''}translational motion, "
-                      f"regulation from (0.5, 0.3, 0) m, T̄d = {b:g}, perfect attitude.")
+                      f"regulation from (0.5, 0.3, 0) m, T̄d = {b:g}, perfect attitude."
+                      f"{why}")
     report.table([_row(r) for r in runs if r.case == "regulation"],
                  caption=f"regulation runs ({cfg.regulation_duration:g} s)")  # fmt: skip
     report.heading("Largest bound at which tube MPC stays feasible", 4)
@@ -865,14 +891,14 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL, *,
     report.table(bis["evaluations"], caption="bisection evaluations, in order")
     report.heading("3.4.2-3.4.3 Tracking (3.41) at sampling ratios " +
                    ", ".join(str(r) for r in cfg.tracking_ratios), 3)  # fmt: skip
-    for ratio, rel_t, rel_r in trk_figs:
+    for ratio, rel_t, rel_r, why in trk_figs:
         nums = _TRACK_FIGS.get(ratio, (None, None))
         for rel, num, kind in ((rel_t, nums[0], "translational motion: position (solid) vs "
                                 "reference (dashed)"),
                                (rel_r, nums[1], "rotational motion: Euler angles (solid) and "
                                 "reference angles from the outer loop (dotted)")):  # fmt: skip
             report.figure(rel, f"{'Fig. ' + num + ' — ' if num else ''}{kind}, ratio {ratio} "
-                          f"(outer period {0.02 * ratio:g} s), per scheme.")  # fmt: skip
+                          f"(outer period {0.02 * ratio:g} s), per scheme.{why}")  # fmt: skip
     report.table([_row(r) for r in runs if r.case in ("tracking", "diagnostic")],
                  caption=f"tracking runs ({cfg.tracking_duration:g} s; T̄d = 0.5); fluctuation "
                  "windows early/late; the diagnostic row is not in the thesis")  # fmt: skip

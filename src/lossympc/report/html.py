@@ -8,7 +8,9 @@ atomically (temporary file, then rename).
 from __future__ import annotations
 
 import html
+import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,19 +24,35 @@ _SELF_CHECK = (
     "var b=document.body;b.setAttribute('data-images',im.length);"
     "b.setAttribute('data-images-ok',im.filter(function(i){return i.complete&&"
     "i.naturalWidth>0;}).length);"
-    "b.setAttribute('data-tables',document.querySelectorAll('table').length);});</script>"
+    "b.setAttribute('data-tables',document.querySelectorAll('table').length);"
+    # the page must not scroll sideways (a wide table scrolls inside its own box)
+    "b.setAttribute('data-scroll-width',b.scrollWidth);"
+    "b.setAttribute('data-client-width',b.clientWidth);"
+    "var de=document.documentElement;b.setAttribute('data-doc-scroll-width',de.scrollWidth);"
+    "b.setAttribute('data-doc-client-width',de.clientWidth);"
+    "var ids=[].slice.call(document.querySelectorAll('[id]')).map(function(e){return e.id;});"
+    "b.setAttribute('data-ids',ids.length);"
+    "b.setAttribute('data-ids-unique',ids.filter(function(x,i){return ids.indexOf(x)===i;})"
+    ".length);});</script>"
 )
 
 _CSS = """
-body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; color: #222; }
+body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em;
+       color: #222; overflow-wrap: break-word; }
 h1 { border-bottom: 2px solid #444; } h2 { margin-top: 2em; border-bottom: 1px solid #bbb; }
 figure { margin: 1.5em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.9em; color: #555; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+/* a wide table scrolls inside its own box instead of widening the page */
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; display: block;
+        max-width: 100%; overflow-x: auto; }
+caption { text-align: left; font-style: italic; }
+td { overflow-wrap: anywhere; min-width: 4em; } td.num { overflow-wrap: normal; min-width: 0; }
+code { background: #f3f3f3; padding: 0 0.2em; border-radius: 3px; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
 th { background: #f0f0f0; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 .agree { color: #17692b; font-weight: bold; } .disagree { color: #a11; font-weight: bold; }
-.partial { color: #a66a00; font-weight: bold; } pre { background: #f6f6f6; padding: 0.6em; }
+.partial { color: #a66a00; font-weight: bold; } pre { background: #f6f6f6; padding: 0.6em;
+  white-space: pre-wrap; overflow-wrap: anywhere; }
 """
 
 
@@ -56,13 +74,23 @@ class Report:
     title: str
     parts: list[str] = field(default_factory=list)
     figures: list[str] = field(default_factory=list)
+    _ids: set[str] = field(default_factory=set, repr=False)
 
-    def heading(self, text: str, level: int = 2) -> None:
-        anchor = "".join(ch if ch.isalnum() else "-" for ch in text.lower()).strip("-")
-        self.parts.append(f'<h{level} id="{anchor}">{html.escape(text)}</h{level}>')
+    def heading(self, text: str, level: int = 2) -> str:
+        """Add a heading; returns its ``id`` (unique in the page: ``-2``, ``-3`` … on repeats)."""
+        base = "".join(ch if ch.isalnum() else "-" for ch in text.lower()).strip("-")
+        base = re.sub("-+", "-", base) or "section"
+        anchor, n = base, 1
+        while anchor in self._ids:
+            n += 1
+            anchor = f"{base}-{n}"
+        self._ids.add(anchor)
+        self.parts.append(f'<h{level} id="{anchor}">{_inline(text)}</h{level}>')
+        return anchor
 
     def paragraph(self, text: str) -> None:
-        self.parts.append(f"<p>{html.escape(text)}</p>")
+        """A paragraph; Markdown-style ```code``` spans become ``<code>``."""
+        self.parts.append(f"<p>{_inline(text)}</p>")
 
     def preformatted(self, text: str) -> None:
         self.parts.append(f"<pre>{html.escape(text)}</pre>")
@@ -72,7 +100,7 @@ class Report:
         self.figures.append(relpath)
         self.parts.append(
             f'<figure><img src="{html.escape(relpath)}" alt="{html.escape(caption)}">'
-            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+            f"<figcaption>{_inline(caption)}</figcaption></figure>"
         )
 
     def table(self, rows: list[dict[str, Any]], caption: str = "") -> None:
@@ -82,14 +110,14 @@ class Report:
             cols.extend(k for k in r if k not in cols)
         out = ["<table>"]
         if caption:
-            out.append(f"<caption>{html.escape(caption)}</caption>")
+            out.append(f"<caption>{_inline(caption)}</caption>")
         out.append("<tr>" + "".join(f"<th>{html.escape(str(c))}</th>" for c in cols) + "</tr>")
         for r in rows:
             cells = []
             for c in cols:
                 v = r.get(c, "")
                 cls = ' class="num"' if isinstance(v, int | float) else ""
-                cells.append(f"<td{cls}>{html.escape(_fmt(v))}</td>")
+                cells.append(f"<td{cls}>{_inline(_fmt(v))}</td>")
             out.append("<tr>" + "".join(cells) + "</tr>")
         out.append("</table>")
         self.parts.append("".join(out))
@@ -99,9 +127,9 @@ class Report:
                "<th>verdict</th><th>note</th></tr>"]
         for c in claims:
             out.append(
-                f"<tr><td>{html.escape(c.claim)}</td><td>{html.escape(c.thesis)}</td>"
-                f"<td>{html.escape(c.ours)}</td><td class='{html.escape(c.verdict)}'>"
-                f"{html.escape(c.verdict)}</td><td>{html.escape(c.note)}</td></tr>"
+                f"<tr><td>{_inline(c.claim)}</td><td>{_inline(c.thesis)}</td>"
+                f"<td>{_inline(c.ours)}</td><td class='{html.escape(c.verdict)}'>"
+                f"{html.escape(c.verdict)}</td><td>{_inline(c.note)}</td></tr>"
             )
         out.append("</table>")
         self.parts.append("".join(out))
@@ -124,9 +152,22 @@ class Report:
         return out / "report.html"
 
 
+def _inline(text: str) -> str:
+    """Escape ``text`` for HTML; a span between backticks becomes ``<code>``."""
+    parts = html.escape(str(text)).split("`")
+    if len(parts) % 2 == 0:  # an unpaired backtick: show it as it is
+        return "`".join(parts)
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+
+
 def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        if v != v:  # NaN
-            return "—"
-        return f"{v:.4g}"
-    return str(v)
+    """A table cell: floats to 3 significant digits (integers when >= 1000), NaN as a dash."""
+    if isinstance(v, bool) or not isinstance(v, float):
+        return str(v)
+    if math.isnan(v):
+        return "—"
+    if math.isinf(v):
+        return "∞" if v > 0 else "−∞"
+    if v != 0 and abs(v) >= 1000:
+        return f"{v:,.0f}"
+    return f"{v:.3g}"

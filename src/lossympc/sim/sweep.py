@@ -260,16 +260,58 @@ def _label(v: Any) -> str:
     return json.dumps(v) if not isinstance(v, str) else v
 
 
+#: what a reader sees instead of a metric's column name (a missing one: the name, spaced)
+METRIC_LABELS = {
+    "violation_fraction": "fraction of episodes with a violation",
+    "infeasible_fraction": "fraction of steps with an infeasible solve",
+    "mean_cost": "mean closed-loop cost",
+    "mean_final_distance": "mean final distance to the origin",
+    "mean_tracking_error": "mean tracking error",
+    "diverged_fraction": "fraction of episodes that diverged",
+    "mean_first_infeasible_time": "mean time of the first infeasible solve",
+    "sensor_drop_rate": "sensor-to-controller drop rate",
+    "actuator_drop_rate": "controller-to-actuator drop rate",
+    "bound_broken_fraction": "fraction of episodes breaking a dropout bound",
+}
+_CHANNELS = {"sensor": "sensor", "actuator": "actuator"}
+_FIELDS = {"tau": "τ", "T": "T", "p": "p", "q": "q"}
+
+
+def metric_label(metric: str) -> str:
+    """Human label of a sweep metric (``violation_fraction`` -> "fraction of episodes with
+    a violation")."""
+    return METRIC_LABELS.get(metric, metric.replace("_", " "))
+
+
+def key_label(key: str, value: Any = None) -> str:
+    """Human label of a sweep key, with ``value`` when given (``network.actuator.T``, 1 ->
+    "actuator T = 1"; an unknown key keeps its dotted name)."""
+    parts = key.split(".")
+    if len(parts) == 3 and parts[0] == "network" and parts[1] in _CHANNELS:
+        name = f"{_CHANNELS[parts[1]]} {_FIELDS.get(parts[2], parts[2])}"
+    else:
+        name = key
+    return name if value is None else f"{name} = {_label(value)}"
+
+
+def _is_fraction(metric: str) -> bool:
+    return metric.endswith("_fraction") or metric.endswith("_rate")
+
+
 def sweep_figure(table: Any, metric: str, keys: Sequence[str]) -> Any:
     """A matplotlib Figure: ``metric`` against each key in ``keys`` (one axes per key), one
     line per combination of the other keys' values; points that did not run are red
     ``x`` markers (label ``"no design"`` / ``"x0 infeasible"``) at the bottom of the axes."""
+    from itertools import cycle
+
     from matplotlib.figure import Figure
     from matplotlib.transforms import blended_transform_factory
 
-    fig = Figure(figsize=(5.0 * len(keys), 3.8), layout="constrained")
+    fig = Figure(figsize=(5.5 * len(keys), 4.2), layout="constrained")
     axes = fig.subplots(1, len(keys), squeeze=False)[0]
     for ax, key in zip(axes, keys, strict=True):
+        # lines that coincide stay distinguishable: each its own marker and dash pattern
+        styles = cycle(zip("osD^vP*X", ("-", "--", ":", "-."), strict=False))
         others = [k for k in keys if k != key]
         xs_all = list(dict.fromkeys(table[key].tolist()))
         numeric = all(_is_number(v) for v in xs_all)
@@ -277,14 +319,16 @@ def sweep_figure(table: Any, metric: str, keys: Sequence[str]) -> Any:
         groups = table.groupby(others, sort=False, dropna=False) if others else [((), table)]
         for name, group in groups:
             name = name if isinstance(name, tuple) else (name,)
-            label = ", ".join(f"{k}={_label(v)}" for k, v in zip(others, name, strict=True))
+            label = ", ".join(key_label(k, v) for k, v in zip(others, name, strict=True))
             ok = group[group["status"] == "ok"]
             if ok.empty:
                 continue
             x = [pos[v] for v in ok[key]]
             y = ok[metric].astype(float).to_numpy()
             order = np.argsort(x)
-            ax.plot(np.asarray(x)[order], y[order], "o-", label=label or None)
+            marker, ls = next(styles)
+            ax.plot(np.asarray(x)[order], y[order], marker=marker, linestyle=ls,
+                    markerfacecolor="none", markersize=7, label=label or None)
         failed = table[table["status"] != "ok"]
         trans = blended_transform_factory(ax.transData, ax.transAxes)
         marks: dict[Any, list[str]] = {}
@@ -307,12 +351,14 @@ def sweep_figure(table: Any, metric: str, keys: Sequence[str]) -> Any:
         if not numeric or len(pos) <= 12:
             ax.set_xticks(list(pos.values()), [_label(v) for v in pos])
         ax.margins(x=0.08)
-        ax.set_xlabel(key)
-        ax.set_ylabel(metric)
+        if _is_fraction(metric):  # a fraction lives in [0, 1]; room below for the red ×
+            ax.set_ylim(-0.08, 1.03)
+        ax.set_xlabel(key_label(key))
+        ax.set_ylabel(metric_label(metric))
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
-    fig.suptitle(f"{metric} over the sweep")
+    fig.suptitle(f"{metric_label(metric)} over the sweep")
     return fig
 
 
