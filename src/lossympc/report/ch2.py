@@ -227,10 +227,12 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
         ]
     )
     for rel, cap in zip(figs, [
-        "Fig. 2.3 — O (dark), E (light) and the estimation error of one Group A episode.",
+        "Fig. 2.3 — O (grey fill), E (red hatching, dashed outline; where only the hatched "
+        "grey shows, E and O coincide) and the estimation error of one Group A episode.",
         "Fig. 2.4 — real, estimated and nominal states (Group A).",
         "Fig. 2.5 — estimation error: Group A (S-C dropouts) vs Group B (none).",
-        "Fig. 2.6 — real states and inputs, Group A vs Group B (zero input on C-A loss).",
+        "Fig. 2.6 — real states and inputs, Group A vs Group B (zero input on C-A loss); "
+        "grey dash-dot lines: the bounds of X and U.",
         f"Convergence over {cfg.long_steps} steps ({cfg.long_episodes} episodes per group): "
         "the real state enters E ⊕ S and stays (Theorem 5).",
     ], strict=True):
