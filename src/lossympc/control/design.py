@@ -673,6 +673,24 @@ def design_from_scenario(sc: Any) -> Design:
     Gains: ``design.K`` / ``design.L`` when given (lossympc's convention), L from
     ``design.Qo`` / ``Ro`` when given, otherwise chosen as ``design.gain_search`` says
     (default "L": K = dlqr(A, B, Q, R), L searched; see :func:`design_dropout_output_feedback`).
+
+    Parameters
+    ----------
+    sc : Scenario
+        A parsed scenario (:func:`lossympc.scenarios.load_scenario`,
+        :func:`lossympc.scenarios.scenario_from_arrays`); its ``scheme`` picks the design.
+
+    Returns
+    -------
+    Design
+        Gains K (``u = K x``), L (``A + L C``), P, the certified sets, the tightened
+        constraints X̄, Ū and X_f.
+
+    Raises
+    ------
+    DesignError
+        When the design has no solution (the message names the set, the constraint and the
+        excess) or a given gain does not stabilize.
     """
     mode = scenario_gain_search(sc)
     sets = sc.sets

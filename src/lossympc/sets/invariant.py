@@ -160,6 +160,36 @@ def grpi(
     returned polytope has more rows. Shapes: ``A1``, ``A2`` (n, n); sets of dimension n.
     Raises :class:`NoInvariantSetError` naming a phase map (or product of two) with spectral
     radius >= 1 when that proves no set exists, else saying the template did not converge.
+
+    Parameters
+    ----------
+    A1 : (n, n) array_like
+        Error matrix on a received step, ``A + L C`` (lossympc's sign).
+    A2 : (n, n) array_like
+        Error matrix on a lost step, ``A``.
+    W1, W2 : set
+        Disturbance of the error on a received step (``W ⊕ L V``) and on a lost step (``W``).
+    tau, T : int
+        Design bounds of the sensor link (Assumption 1, in steps): every received run has at
+        least ``tau`` packets, every dropout run at most ``T``.
+    O0 : set, optional
+        Start set (default ``Λ``).
+    directions, extra_directions : (k, n) array_like, optional
+        Template normals (see above).
+    rtol, max_iter : float, int
+        Convergence tolerance and iteration budget of the fixed point.
+    certify : bool
+        Run the LP certificate (``False`` only for screening).
+
+    Returns
+    -------
+    InvariantSet
+        The GRPI set O with its certificate (every phase map sends O into itself).
+
+    Raises
+    ------
+    NoInvariantSetError
+        See above.
     """
     _check_dwell(tau, T, "sensor")
     A1, A2 = np.atleast_2d(A1), np.atleast_2d(A2)
@@ -345,6 +375,30 @@ def mrpi(
 
     Exact polytopes for (blocks of) dimension <= 2, template outer bounds above.
     A box W given as a :class:`Polytope` keeps its H-form for the Raković condition.
+
+    Parameters
+    ----------
+    Phi : (n, n) array_like
+        Closed-loop matrix ``A + B K`` (lossympc's sign: ``u = K x``); spectral radius < 1.
+    W : set
+        Disturbance set in R^n (Polytope, Zonotope or LinearSum, e.g. ``B·box``), units of x.
+    eps : float
+        Requested accuracy of the outer approximation (absolute, in the units of x).
+    directions, extra_directions : (k, n) array_like, optional
+        Template normals the result must have (e.g. the facets of X and the rows of K).
+    s_max : int
+        Largest number of terms of the truncated sum.
+
+    Returns
+    -------
+    InvariantSet
+        ``.set`` the RPI polytope Z, ``.certificate`` the LP check ``Φ Z ⊕ W ⊆ Z``,
+        ``.info`` the method, ``s``, and the achieved ``eps``.
+
+    Raises
+    ------
+    NoInvariantSetError
+        When Φ has spectral radius >= 1 (no bounded RPI set), or the method did not converge.
     """
     t0 = time.perf_counter()
     Phi = np.atleast_2d(np.asarray(Phi, dtype=float))

@@ -100,6 +100,18 @@ class Polytope:
     (:meth:`from_vertices`). Arithmetic: ``P + Q`` (Minkowski sum), ``P - Q``
     (Pontryagin difference), ``M @ P`` (linear map), ``a * P`` (scaling),
     ``P & Q`` (intersection).
+
+    Parameters
+    ----------
+    A : (k, n) array_like
+        Facet normals, one inequality ``A[i] @ x <= b[i]`` per row (any scale).
+    b : (k,) array_like
+        Offsets, in the units of ``x``.
+
+    Raises
+    ------
+    ValueError
+        When the shapes disagree or an entry is not finite.
     """
 
     __slots__ = ("A", "b", "_vertices")

@@ -823,6 +823,37 @@ def run_campaign(
     (a damaged chunk run again, a stale lock taken over; default: the ``lossympc.campaign``
     logger). ``tls``: ``{"ca": ..., "cert": ..., "key": ...}`` file paths for a
     ``tls://`` ``scheduler``.
+
+    Parameters
+    ----------
+    problem : Problem
+        The scenario as :func:`load_problem` returns it.
+    design : Design, optional
+        A design to reuse.
+    out_dir : path, optional
+        The campaign folder (locked for the run; ``None``: results in memory only).
+    episodes, seed, chunk : int, optional
+        Number of episodes, base seed, episodes per chunk.
+    workers : int, optional
+        Processes of a private local cluster (1: in this process).
+    scheduler : str, optional
+        ``tcp://`` or ``tls://`` address of a running Dask scheduler.
+    client : distributed.Client, optional
+        A client to use instead.
+    resume : bool
+        Finish the campaign in ``out_dir`` (refused without a valid manifest).
+    checkpoint, progress, on_chunk, controller_factory, check_x0, force, log, tls
+        See above.
+
+    Returns
+    -------
+    CampaignResult
+        Episodes, chunks run and the merged summary.
+
+    Raises
+    ------
+    CampaignError
+        On a locked or foreign folder, a bad manifest, an unreachable scheduler or bad input.
     """
     if log is None:
         log = logging.getLogger("lossympc.campaign").warning

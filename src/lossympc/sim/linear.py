@@ -312,6 +312,34 @@ def simulate(
     :mod:`lossympc.sim.results`). With ``check_x0`` an infeasible first OCP raises
     :class:`SimulationError` before anything runs. ``dataset.attrs["run_seconds"]`` is the
     wall-clock time of the episodes.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A linear scenario (its channels, disturbance mode, ``x0``, ``steps``).
+    episodes : int
+        Number of episodes (>= 1).
+    seed : int, optional
+        Base seed (default ``simulation.seed``, else 0); episode ``i`` uses its own stream.
+    out_dir : path, optional
+        Folder for ``episodes.nc`` and ``summary.parquet`` (created with absent parents).
+    design : Design, optional
+        A design to reuse (default: designed here).
+    controller_factory : callable, optional
+        ``(scenario, design) -> controller`` to simulate another controller.
+    check_x0 : bool
+        Refuse an infeasible first OCP before anything runs.
+
+    Returns
+    -------
+    (xarray.Dataset, pandas.DataFrame)
+        The trajectories (dims ``episode``, ``k``, ``state``/``input``/``output``) and one
+        summary row per episode (columns documented in ``docs/results.md``).
+
+    Raises
+    ------
+    SimulationError
+        When ``check_x0`` finds the first OCP infeasible, or the arguments are invalid.
     """
     from lossympc.sim.results import episodes_dataset, summarize, write_results
 
