@@ -189,3 +189,32 @@ def test_component_names_and_mixed_units_from_the_scenario(coupled):
     assert "units" not in ds["x"].attrs  # mixed: per component only, in state_units
     assert ds["u"].attrs["units"] == "m/s2" and list(ds["output"].values) == ["y1", "y2"]
     np.testing.assert_array_equal(ds["x"].sel(state="vx").values[0], run["x"][:, 1])
+
+
+
+def test_results_files_take_a_local_lock_under_a_distributed_default(tmp_path, monkeypatch):
+    """With a distributed Client as dask's default (a user's session; in CI once a dead one
+    a failed run left behind), xarray took a ``distributed.Lock`` to write episodes.nc, so
+    the write needed that scheduler and failed when it was gone. The writer and reader must
+    pick the in-process lock whatever dask's global scheduler is."""
+    import xarray.backends.locks as xlocks
+    from distributed import Client, LocalCluster
+
+    seen: list[str | None] = []
+    original = xlocks.get_dask_scheduler
+
+    def spy(*args, **kwargs):
+        seen.append(original(*args, **kwargs))
+        return seen[-1]
+
+    monkeypatch.setattr(xlocks, "get_dask_scheduler", spy)
+    sc = load_scenario("mayne2005-tube")
+    design = design_from_scenario(sc)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                      host="127.0.0.1", dashboard_address=None, worker_dashboard_address=None,
+                      scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+                      ) as cluster, Client(cluster):
+        assert original() == "distributed"  # the situation this test is about
+        simulate(sc, 1, 0, tmp_path / "r", design=design)
+        load_results(tmp_path / "r")
+    assert seen and "distributed" not in seen, seen

@@ -481,7 +481,8 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
         t_nc = _tmp(folder, EPISODES_FILE)
         tmps.append(t_nc)
         try:
-            ds.to_netcdf(t_nc, engine="h5netcdf")
+            with _no_distributed_lock():
+                ds.to_netcdf(t_nc, engine="h5netcdf")
         except ImportError as exc:
             raise ResultsError(f"cannot write {nc}: {exc} (h5netcdf needs h5py)") from None
         t_pq = _tmp(folder, SUMMARY_FILE)
@@ -495,6 +496,19 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
     return nc, pq
 
 
+def _no_distributed_lock() -> Any:
+    """A context in which xarray takes its file lock in this process.
+
+    xarray picks a ``distributed.Lock`` whenever dask's global scheduler is a distributed
+    client (one the caller left open, or a dead one a failed run left as the default); the
+    lock then needs that scheduler, and a write fails when it is gone. Results files are
+    written and read from NumPy arrays here, so the synchronous scheduler is always right.
+    """
+    import dask
+
+    return dask.config.set(scheduler="synchronous")
+
+
 def load_results(out_dir: str | os.PathLike) -> tuple[Any, Any]:
     """``(dataset, summary)`` from a results folder written by :func:`write_results`."""
     import pandas as pd
@@ -505,7 +519,8 @@ def load_results(out_dir: str | os.PathLike) -> tuple[Any, Any]:
         if not f.is_file():
             raise ResultsError(f"{f}: not found; run 'lossympc simulate ... --out {folder}'")
     try:
-        ds = _xr().load_dataset(nc, engine="h5netcdf")
+        with _no_distributed_lock():
+            ds = _xr().load_dataset(nc, engine="h5netcdf")
     except ImportError as exc:
         raise ResultsError(f"cannot read {nc}: {exc} (h5netcdf needs h5py)") from None
     summary = pd.read_parquet(pq)
