@@ -103,8 +103,15 @@ def test_groupb_differs_only_in_scheme_and_sensor():
     assert b["scheme"] == "output-feedback-tube"
     assert b["network"]["sensor"] == {"model": "none"}
     assert b["network"]["actuator"] == {"model": "bounded", "tau": 2, "T": 3}
-    for key in ("system", "sets", "design", "simulation"):
+    for key in ("system", "sets", "simulation"):
         assert a[key] == b[key]
+    # Group B states Group A's designed gains instead of searching its own
+    # (tests/scenarios/test_ch2_groupB_gains.py checks they are A's)
+    assert b["design"]["gain_search"] == "none" and "K" in b["design"] and "L" in b["design"]
+    drop = ("K", "L", "gain_search")
+    assert {k: v for k, v in a["design"].items() if k not in drop} == {
+        k: v for k, v in b["design"].items() if k not in drop
+    }
 
 
 def test_mayne_example():
