@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from importlib import resources
 
 import numpy as np
@@ -35,6 +36,8 @@ def test_simulate_writes_results_and_is_reproducible(tmp_path, capsys):
     assert code == 0, err
     assert "3 episode(s)" in out and "wrote" in out
     assert "state constraint broken: 0" in out and "deviation left the tube: 0" in out
+    assert re.search(r"tube check \(xhat - xbar in S, Theorem 3\): [1-9]\d* buffered step\(s\) "
+                     r"tested, 0 outside S", out), out
     code, _, err = run(capsys, "simulate", "thesis-ch2", "--out", str(b), "--episodes", "5",
                        "--seed", "4", *GAINS)  # fmt: skip
     assert code == 0, err

@@ -398,6 +398,19 @@ def _simulate_quadrotor(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tube_line(tube: dict[str, int], name: str) -> str:
+    """The CLI's line on the tube check: only steps on a buffered plan test Theorem 3 (on a
+    step that starts a new plan the OCP imposes the deviation's membership itself)."""
+    dev = "x - xbar" if name == "Z" else "xhat - xbar"
+    n, bad = tube["buffered steps"], tube["outside the tube"]
+    head = f"tube check ({dev} in {name}{', Theorem 3' if name == 'S' else ''}): "
+    if n == 0:
+        return head + (f"no buffered step, nothing tested (xbar is always the current "
+                       f"solution's xbar_0, which the OCP keeps in {name})")
+    return head + (f"{n} buffered step(s) tested, {bad} outside {name} (the other steps "
+                   f"start a new plan, whose OCP imposes {dev}_0 in {name})")
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     out: Path = args.out
     _check_run_args(args)
@@ -439,7 +452,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"{PROG}: interrupted{hint}", file=sys.stderr)
         return 130
     summary, design = res.summary, res.design
-    from lossympc.sim.results import violation_counts
+    from lossympc.sim.results import tube_check, violation_counts
 
     bad = violation_counts(summary)
     scheme = design.scheme if design is not None else res.dataset.attrs["scheme"]
@@ -455,6 +468,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             f" {res.chunks_reused} reused, {res.chunks_run} run now"
         )
     print("episodes with " + ", ".join(f"{k}: {v}" for k, v in bad.items()))
+    tube = tube_check(summary)
+    if tube is not None:
+        print(_tube_line(tube, res.dataset.attrs.get("tube_name") or "S"))
     files = [out / "episodes.nc", out / "summary.parquet"]
     if problem.probabilistic:
         risk = res.risk

@@ -34,6 +34,8 @@ def test_cli_simulate_groupB_records_group_A_gains(tmp_path, capsys, design_a):
     code = main(["simulate", "thesis-ch2-groupB", "--out", str(out), "--episodes", "2"])
     stdout, err = capsys.readouterr()
     assert code == 0, err
+    # zero input on a C-A loss: no buffered plan, so the CLI says the tube check tests nothing
+    assert "tube check (xhat - xbar in S, Theorem 3): no buffered step" in stdout
     ds, summary = load_results(out)
     assert ds.attrs["scheme"] == "output-feedback-tube" and len(summary) == 2
     K = np.asarray(json.loads(ds.attrs["K"]), float)

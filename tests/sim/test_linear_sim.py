@@ -231,8 +231,8 @@ def test_results_round_trip_and_summary(thesis, thesis_run):
     pd.testing.assert_frame_equal(summary, summarize(ds))
     assert list(summary.columns) == [
         "episode", "seed", "sensor_drop_rate", "actuator_drop_rate", "max_state_excess",
-        "max_input_excess", "infeasible_steps", "error_outside_E", "dev_outside_S", "cost",
-        "final_distance", "converged",
+        "max_input_excess", "infeasible_steps", "error_outside_E", "dev_outside_S",
+        "buffered_steps", "dev_outside_S_buffered", "cost", "final_distance", "converged",
     ]  # fmt: skip
     assert len(summary) == 200 and (summary.seed == 11).all()
     assert (summary.max_state_excess == 0).all() and (summary.infeasible_steps == 0).all()

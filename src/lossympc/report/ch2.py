@@ -281,6 +281,9 @@ def _campaign_row(name: str, summ: Any, ds: Any) -> dict[str, Any]:
         "infeasible steps": int(summ["infeasible_steps"].sum()),
         "error outside E (steps)": _int_or_nan(summ["error_outside_E"].sum()),
         "x̂-x̄ outside S (steps)": _int_or_nan(summ["dev_outside_S"].sum()),
+        # only steps on a buffered plan test Theorem 3 (a new plan's OCP imposes x̂ − x̄0 ∈ S)
+        "buffered steps": _int_or_nan(summ["buffered_steps"].sum()),
+        "x̂-x̄ outside S, buffered": _int_or_nan(summ["dev_outside_S_buffered"].sum()),
         "mean final |x|": float(summ["final_distance"].mean()),
         "mean cost": float(summ["cost"].mean()),
         "steps": int(steps),
@@ -346,9 +349,12 @@ def _claims(design_a, design_b, ep_a, ep_b, sum_a, sum_b, rows, conv) -> dict[st
               "agree" if a["error outside E (steps)"] == 0 else "disagree",
               "E is the hull of every reachable error (Corollary 1 as printed is wrong)"),
         Claim("x̂ − x̄ is bounded by S", "deviations always bounded by S (Fig. 2.4)",
-              f"outside S in {a['x̂-x̄ outside S (steps)']} steps",
-              "agree" if a["x̂-x̄ outside S (steps)"] == 0 else "disagree",
-              "S computed for a re-optimizing controller (dwell 1)"),
+              f"outside S on {a['x̂-x̄ outside S, buffered']} of {a['buffered steps']} "
+              f"buffered steps (the test of Theorem 3), {a['x̂-x̄ outside S (steps)']} of all",
+              "agree" if a["x̂-x̄ outside S (steps)"] == 0 and a["buffered steps"] > 0
+              else "disagree",
+              "S computed for a re-optimizing controller (dwell 1); a step that starts a new "
+              "plan cannot fail (its OCP imposes x̂ − x̄0 ∈ S), nor can Group B"),
         Claim("Constraints hold and every OCP is feasible (recursive feasibility)",
               "stability and recursive feasibility validated under 40 % dropouts",
               f"max state excess {a['max state excess']:.2e}, max input excess "

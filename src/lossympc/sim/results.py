@@ -26,7 +26,10 @@ Summary columns (all recomputed from the dataset by :func:`summarize`; meaning a
 ``max_input_excess`` (same for ``U``), ``infeasible_steps``,
 ``error_outside_E`` (steps with ``x - x̂ ∉ E`` over ``0..steps``; NA without E),
 ``dev_outside_S`` (steps with ``x̂ - x̄ ∉ S``, or ``x - x̄ ∉ Z`` for tube; NA for nominal;
-steps without a nominal state are not counted), ``cost`` (``sum_k x'Qx + u'Ru``),
+steps without a nominal state are not counted; on a step that applies a new plan the OCP
+imposes ``x̂ - x̄_0 ∈ S``, so only the others can fail), ``buffered_steps`` (the steps on
+a buffered plan, the test of Theorem 3; for tube MPC also steps with a lost state packet)
+and ``dev_outside_S_buffered`` (those outside the tube), ``cost`` (``sum_k x'Qx + u'Ru``),
 ``final_distance`` (``||x_final||_2``) and ``converged`` (``x_final`` in ``limit_set``; NA
 for nominal). Membership uses the absolute tolerance ``tol`` (default 1e-6, the QP
 solver's feasibility tolerance) on rows normalized to unit length.
@@ -57,6 +60,7 @@ __all__ = [
     "summarize",
     "summary_columns",
     "write_results",
+    "tube_check",
     "violation_counts",
 ]
 
@@ -96,6 +100,13 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
                         "without E", "steps"),
     "dev_outside_S": ("steps with xhat - xbar outside S (x - xbar outside Z for tube MPC); NA "
                       "for nominal MPC; steps without a nominal state not counted", "steps"),
+    "buffered_steps": ("steps the tube check tests (Theorem 3): the actuator applied a "
+                       "buffered plan (u_source buffer or terminal; for tube MPC also a lost "
+                       "state packet), with a known xbar; on the other steps the OCP imposes "
+                       "xhat - xbar_0 in S; NA for nominal MPC", "steps"),
+    "dev_outside_S_buffered": ("buffered_steps with xhat - xbar outside S (x - xbar outside Z "
+                               "for tube MPC): the violations of Theorem 3; NA for nominal MPC",
+                               "steps"),
     "cost": ("closed-loop cost sum over k = 0..steps-1 of x_k' Q x_k + u_k' R u_k (the "
              "scenario's Q, R; no terminal term)", "1"),
     "final_distance": ("Euclidean norm of x at step `steps`, ||x_final||_2", "state units"),
@@ -398,8 +409,12 @@ def summarize(ds: Any, tol: float = DEFAULT_TOL) -> Any:
         known = np.all(np.isfinite(dev), axis=-1)
         out = _outside(np.where(known[..., None], dev, 0.0), T, tol) & known
         cols["dev_outside_S"] = pd.array(out.sum(axis=1), "Int64")
+        tested = known & _tube_tested(ds)
+        cols["buffered_steps"] = pd.array(tested.sum(axis=1), "Int64")
+        cols["dev_outside_S_buffered"] = pd.array((out & tested).sum(axis=1), "Int64")
     else:
-        cols["dev_outside_S"] = pd.array([pd.NA] * n_ep, "Int64")
+        for c in ("dev_outside_S", "buffered_steps", "dev_outside_S_buffered"):
+            cols[c] = pd.array([pd.NA] * n_ep, "Int64")
     cols["cost"] = np.einsum("ekn,nm,ekm->e", x, Q, x) + np.einsum("ekn,nm,ekm->e", u, R, u)
     cols["final_distance"] = np.linalg.norm(xf, axis=1)
     lim = set_from_attr(ds, "limit_set")
@@ -408,6 +423,36 @@ def summarize(ds: Any, tol: float = DEFAULT_TOL) -> Any:
     else:
         cols["converged"] = pd.array([pd.NA] * n_ep, "boolean")
     return pd.DataFrame(cols)
+
+
+def _tube_tested(ds: Any) -> np.ndarray:
+    """``(episodes, steps)`` bool: steps whose tube membership the OCP does not impose.
+
+    Where the actuator applies a new plan (``u_source`` ``"new"``; also ``"zero"`` and
+    ``"none"``, where ``xbar`` is the current solution), ``xbar`` is that plan's ``x̄_0`` and
+    the OCP's constraint ``x̂ - x̄_0 ∈ S`` holds it in the tube: such a step cannot fail the
+    check. Steps on a buffered plan (``"buffer"``, ``"terminal"``) test Theorem 3 (and the
+    Z tube's invariance); for tube MPC (``x - x̄`` in Z) so does a step whose state packet
+    was lost (the OCP then constrains the prediction, not ``x``)."""
+    src = ds["u_source"].values.astype(str)
+    tested = (src == "buffer") | (src == "terminal")
+    if ds.attrs.get("tube_name") == "Z":
+        tested |= ~ds["y_received"].values.astype(bool)
+    return tested
+
+
+def tube_check(summary: Any) -> dict[str, int] | None:
+    """Totals over a summary of the tube check on buffered steps, the test of Theorem 3:
+    ``{"buffered steps", "outside the tube", "outside the tube (all steps)"}`` (sums of
+    ``buffered_steps``, ``dev_outside_S_buffered``, ``dev_outside_S``); None where the
+    scheme has no tube (nominal) or the summary predates the columns."""
+    if "buffered_steps" not in summary or summary["buffered_steps"].isna().all():
+        return None
+    return {
+        "buffered steps": int(summary["buffered_steps"].fillna(0).sum()),
+        "outside the tube": int(summary["dev_outside_S_buffered"].fillna(0).sum()),
+        "outside the tube (all steps)": int(summary["dev_outside_S"].fillna(0).sum()),
+    }
 
 
 def violation_counts(summary: Any, tol: float = DEFAULT_TOL) -> dict[str, int]:
