@@ -66,6 +66,7 @@ ARGUMENT_KEYS: Mapping[str, str] = {
     "steps": "simulation.steps",
     "seed": "simulation.seed",
     "disturbance": "simulation.disturbance",
+    "noise": "simulation.noise",
 }
 
 _MATRICES = ("A", "B", "C", "Q", "R", "K", "L", "Qo", "Ro")
@@ -236,6 +237,7 @@ def scenario_data(
     steps: int = 50,
     seed: int | None = None,
     disturbance: str = "uniform",
+    noise: str = "box",
     gain_convention: str = "lossympc",
     name: str = "my-system",
     description: str = "",
@@ -314,6 +316,8 @@ def scenario_data(
     if seed is not None:
         sim["seed"] = _integer(seed)
     sim["disturbance"] = disturbance
+    if noise != "box":
+        sim["noise"] = noise
     data["simulation"] = sim
     return data
 
@@ -425,6 +429,7 @@ def scenario_from_arrays(
     steps: int = 50,
     seed: int | None = None,
     disturbance: str = "uniform",
+    noise: str = "box",
     gain_convention: str = "lossympc",
     name: str = "my-system",
     description: str = "",
@@ -486,6 +491,9 @@ def scenario_from_arrays(
         Base seed of the simulation.
     disturbance : {"uniform", "worst"}
         How the simulation draws ``w`` and ``v`` from ``W`` and ``V``.
+    noise : {"box", "ball"}
+        Draw ``w``, ``v`` from the sets as given, or from the largest 2-norm ball inside
+        each (``simulation.noise``).
     gain_convention : {"lossympc", "python-control"}
         ``"lossympc"``: ``K``, ``L`` mean ``u = K x`` and observer error ``A + L C``.
         ``"python-control"``: they mean ``u = -K x`` and ``A - L C`` (``control.dlqr``,
@@ -517,7 +525,8 @@ def scenario_from_arrays(
     data = scenario_data(
         A, B, C, D, scheme=scheme, W=W, X=X, U=U, Q=Q, R=R, N=N, x0=x0, V=V, E0=E0, e0=e0,
         sensor=sensor, actuator=actuator, K=K, L=L, Qo=Qo, Ro=Ro, erpi_tau=erpi_tau,
-        steps=steps, seed=seed, disturbance=disturbance, gain_convention=gain_convention,
+        steps=steps, seed=seed, disturbance=disturbance, noise=noise,
+        gain_convention=gain_convention,
         name=name, description=description, source=source,
     )  # fmt: skip
     sc = _parse(data, source)

@@ -25,6 +25,8 @@ class Scenario:
     ``sc.sensor.design_bounds``, ``sc.sensor.channel()``); a missing channel is
     ``ChannelSpec.none()`` (perfect). ``raw`` is the validated TOML dict (after
     overrides, without defaults filled in); ``source`` is the built-in name or the file path.
+    ``noise`` (``simulation.noise``) is the set the simulation draws ``w`` and ``v`` from:
+    ``"box"`` (``W``, ``V`` as written) or ``"ball"`` (the largest 2-norm ball in each).
     ``dt`` is the sampling period in seconds when known (set by the Python builders in
     :mod:`lossympc.scenarios.build`; a TOML scenario has no key for it, so it is ``None``).
     """
@@ -62,6 +64,7 @@ class Scenario:
     erpi_tau: int | None = None
     gain_search: str | None = None
     dt: float | None = None
+    noise: str = "box"
 
     @property
     def sets(self) -> dict[str, Polytope | None]:

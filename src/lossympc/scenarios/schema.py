@@ -41,6 +41,8 @@ SCHEMES: Mapping[str, bool] = MappingProxyType(
 )
 
 DISTURBANCES = ("uniform", "worst")
+#: Which set ``simulation.noise`` draws w and v from (:mod:`lossympc.sim.linear`).
+NOISES = ("box", "ball")
 
 
 @dataclass(frozen=True)
@@ -231,7 +233,20 @@ SCHEMA: Mapping[str, Key] = MappingProxyType(
                     default="uniform",
                     choices=DISTURBANCES,
                     meaning="how w and v are drawn: uniform in the set, or worst (a random "
-                    "vertex of the set)",
+                    "vertex of the set; with noise = \"ball\" a random point of its sphere)",
+                ),
+                "noise": Key(
+                    "choice",
+                    False,
+                    'noise = "ball"',
+                    default="box",
+                    choices=NOISES,
+                    meaning="the set w and v are drawn from: \"box\" is sets.W and sets.V as "
+                    "written (the thesis' balls ||w|| <= 0.001, ||v|| <= 0.01 are written as "
+                    "boxes, so ||w||_2 reaches sqrt(2) 0.001 = 1.41e-3 in 2-D); \"ball\" is "
+                    "the largest 2-norm ball inside each set (for a box of equal half-widths "
+                    "r: ||w - centre||_2 <= r, the thesis' ball; unequal half-widths: radius "
+                    "the smallest), which lies in the set, so the design's guarantees hold",
                 ),
             },
         ),
@@ -741,6 +756,7 @@ def parse_scenario(
         e0=sim.get("e0"),
         seed=sim.get("seed"),
         disturbance=sim.get("disturbance", simkeys["disturbance"].default),
+        noise=sim.get("noise", simkeys["noise"].default),
         n=dims["n"],
         m=dims["m"],
         p=dims.get("p"),

@@ -7,6 +7,13 @@ Plant ``x_{k+1} = A x_k + B u_k + w_k``, ``y_k = C x_k + v_k`` with ``w_k ∈ W`
   rejection sampling in its bounding box;
 - ``"worst"``: a vertex of the set, chosen uniformly at random.
 
+The scenario's ``noise`` (``simulation.noise``) says which set: ``"box"`` (default) the
+sets ``W``, ``V`` as written; ``"ball"`` the largest 2-norm ball inside each (its
+Chebyshev ball; for a box the centre and the smallest half-width), sampled uniformly
+(``"uniform"``: direction from a normal draw, radius ``r u^(1/d)``) or on its sphere
+(``"worst"``). The thesis' bounds are balls, ``||w|| <= 0.001``, ``||v|| <= 0.01``; the
+built-in scenarios write them as boxes, whose corners reach ``||w||_2 = 1.41e-3`` in 2-D.
+
 State-feedback schemes (``nominal``, ``tube``) receive the state itself (``y = x``, no
 noise). Step ``k`` (see :mod:`lossympc.control.controllers`): measure, send over S-C,
 solve, send over C-A, apply (:class:`~lossympc.network.buffer.ActuatorBuffer`),
@@ -75,7 +82,8 @@ def episode_rngs(seed: int, episode: int) -> dict[str, np.random.Generator]:
 
 @dataclass(frozen=True, eq=False)
 class SetSampler:
-    """Draws points of a polytope ``{z : A z <= b}`` (``"uniform"`` or ``"worst"``)."""
+    """Draws points of a polytope ``{z : A z <= b}`` (``"uniform"`` or ``"worst"``), or of
+    the largest 2-norm ball inside it (``center``, ``radius``; ``noise="ball"``)."""
 
     A: np.ndarray
     b: np.ndarray
@@ -84,17 +92,42 @@ class SetSampler:
     is_box: bool
     vertices: np.ndarray | None
     mode: str
+    center: np.ndarray | None = None
+    radius: float = 0.0
 
     @classmethod
-    def from_polytope(cls, P: Any, mode: str, name: str = "the set") -> SetSampler:
-        """Prepare sampling of ``P`` (all set work done here, once)."""
+    def from_polytope(
+        cls, P: Any, mode: str, name: str = "the set", noise: str = "box"
+    ) -> SetSampler:
+        """Prepare sampling of ``P`` (all set work done here, once).
+
+        ``mode``: ``"uniform"`` or ``"worst"`` (``simulation.disturbance``); ``noise``:
+        ``"box"`` samples ``P`` itself, ``"ball"`` the largest 2-norm ball inside ``P``
+        (``simulation.noise``; see the module docstring). ``name`` is used in errors.
+        """
         if mode not in ("uniform", "worst"):
             raise SimulationError(
                 f"disturbance must be 'uniform' or 'worst'; got {mode!r} (simulation.disturbance)"
             )
+        if noise not in ("box", "ball"):
+            raise SimulationError(
+                f"noise must be 'box' or 'ball'; got {noise!r} (simulation.noise)"
+            )
         A, b = np.asarray(P.A, float), np.asarray(P.b, float)
         lower, upper = (np.asarray(v, float) for v in P.bounding_box())
         is_box = bool(np.all(np.count_nonzero(np.abs(A) > 1e-12, axis=1) == 1))
+        if noise == "ball":
+            if is_box:
+                center, radius = 0.5 * (lower + upper), float(np.min(upper - lower)) / 2
+            else:
+                center, radius = P.chebyshev_center()
+            if not radius > 0:
+                raise SimulationError(
+                    f"{name} is flat (lower-dimensional): it holds no ball, so noise = 'ball' "
+                    "cannot sample it; give the set some width or use noise = 'box'"
+                )
+            return cls(A, b, lower, upper, is_box, None, mode, np.asarray(center, float),
+                       float(radius))  # fmt: skip
         vertices = None
         if mode == "worst":
             vertices = np.asarray(P.vertices, float)
@@ -108,6 +141,12 @@ class SetSampler:
     def sample(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """``(count, d)`` points; the draws depend only on ``rng`` and ``count``."""
         d = self.lower.size
+        if self.center is not None:  # the ball: a uniform direction, radius r u^(1/d)
+            z = rng.standard_normal((count, d))
+            z /= np.linalg.norm(z, axis=1, keepdims=True)
+            if self.mode == "uniform":
+                z *= rng.random((count, 1)) ** (1.0 / d)
+            return self.center + self.radius * z
         if self.mode == "worst":
             assert self.vertices is not None
             return self.vertices[rng.integers(self.vertices.shape[0], size=count)]
@@ -154,6 +193,7 @@ class EpisodeRunner:
         self.B = np.asarray(scenario.B, float)
         self.n, self.m = self.B.shape
         self.output_feedback = controller.output_feedback
+        noise = getattr(scenario, "noise", "box")
         if self.output_feedback:
             if scenario.C is None or scenario.V is None:
                 raise SimulationError(
@@ -162,13 +202,15 @@ class EpisodeRunner:
                 )
             self.C = np.asarray(scenario.C, float)
             self.v_sampler: SetSampler | None = SetSampler.from_polytope(
-                scenario.V, scenario.disturbance, "sets.V"
+                scenario.V, scenario.disturbance, "sets.V", noise
             )
         else:
             self.C = np.eye(self.n)
             self.v_sampler = None
         self.p = self.C.shape[0]
-        self.w_sampler = SetSampler.from_polytope(scenario.W, scenario.disturbance, "sets.W")
+        self.w_sampler = SetSampler.from_polytope(
+            scenario.W, scenario.disturbance, "sets.W", noise
+        )
         self.x0 = np.asarray(scenario.x0, float)
         e0 = getattr(scenario, "e0", None)
         self.e0 = np.zeros(self.n) if e0 is None else np.asarray(e0, float)

@@ -15,6 +15,7 @@ of the design (``O``, ``E``, ``S``, ``Z``, ``X_f``) and ``limit`` (an outer boun
 ``E ⊕ S`` / ``Z``, Theorem 5, built from the facet normals of each part; exact in 2-D);
 the attribute ``sets`` lists them and ``tube_name`` says which of S/Z is the tube. Other
 attributes: ``scenario``, ``scheme``, ``seed``, ``steps``, ``dt``, ``N``, ``disturbance``,
+``noise``,
 ``K``, ``L``, ``P``, ``Q``, ``R``, ``x0``, ``e0``, ``sensor``, ``actuator`` (JSON strings).
 Files of the earlier layout (sets as JSON ``{"A", "b"}`` attributes ``X``, ``U``, ``E``,
 ``tube``, ``limit_set``) are still read by :func:`set_from_attr` and :func:`summarize`.
@@ -325,6 +326,7 @@ def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int
         "dt": float(dt) if dt is not None else float("nan"),
         "N": int(design.N),
         "disturbance": str(scenario.disturbance),
+        "noise": str(getattr(scenario, "noise", "box")),
         "K": _json(np.asarray(design.K)),
         "L": _json(None if design.L is None else np.asarray(design.L)),
         "P": _json(np.asarray(design.P)),

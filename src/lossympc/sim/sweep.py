@@ -30,8 +30,8 @@ infeasible is a recorded row, not an exception. A grid value that makes the scen
 invalid is a user error: every point's scenario is validated before anything runs.
 
 Designs are cached within a sweep: two points share a design when everything the design
-reads is equal (the scenario without ``simulation.steps``, ``seed``, ``disturbance`` and
-with each channel table replaced by its model name and design ``(tau, T)``), e.g. the
+reads is equal (the scenario without ``simulation.steps``, ``seed``, ``disturbance``,
+``noise`` and with each channel table replaced by its model name and design ``(tau, T)``), e.g. the
 points of a sweep over a drop probability share the design. All points run on one Dask
 client (one LocalCluster for the whole sweep).
 """
@@ -402,7 +402,7 @@ def _design_key(problem: Problem) -> str:
     its model and design bounds (see the module docstring)."""
     raw = _normal(problem.raw)
     sim = {k: v for k, v in raw.get("simulation", {}).items()
-           if k not in ("steps", "seed", "disturbance")}
+           if k not in ("steps", "seed", "disturbance", "noise")}
     net = {
         name: [str(getattr(problem.scenario, name).get("model")), problem.bounds.get(name)]
         for name in ("sensor", "actuator")
