@@ -241,8 +241,10 @@ def error_bound(
     after ``i <= 2tau-1`` receptions, then ``A2^j A1^a e ⊕ ...`` after ``j <= T``
     dropouts. E is the convex hull of ``O`` and all of these, exact in the
     template directions; the certificate checks by LP that each lies in E.
-    (Corollary 1 as printed applies ``A`` where ``A1`` is meant and omits the
-    dropout part of a phase.)
+    (Corollary 1 as printed applies ``A`` where ``A1`` is meant and sums the
+    disturbance to ``i = j`` instead of ``j - 1``, so even its ``j = 0`` term is
+    ``O ⊕ W1``; the dropout part and runs of >= tau receptions it leaves out are
+    phase-start images, already in ``O``: redundant here, computed anyway.)
     """
     t0 = time.perf_counter()
     A1, A2 = np.atleast_2d(A1), np.atleast_2d(A2)
