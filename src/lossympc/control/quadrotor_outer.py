@@ -66,6 +66,12 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from lossympc.control.design import DesignError, design_nominal, design_tube, tighten
+from lossympc.control.inner_loop_model import (
+    LAG_STATE_SIZE,
+    InnerLoopModel,
+    lag_measurement,
+    lagged_outer_model,
+)
 from lossympc.control.linear_mpc import LinearMPC
 from lossympc.control.lyapunov_mpc import LyapunovMPC, Method
 from lossympc.estimation.disturbance import (
@@ -239,6 +245,7 @@ class LinearOuter(OuterController):
         estimator_time_constant: float = ESTIMATOR_TIME_CONSTANT,
         disturbance_bound: float | np.ndarray | None = None,
         sensor_max_loss: int = 0,
+        attitude_lag: InnerLoopModel | None = None,
     ) -> None:
         if scheme not in ("nominal", "tube"):
             raise ValueError(f"scheme = {scheme!r}; LinearOuter runs 'nominal' or 'tube'")
@@ -263,12 +270,18 @@ class LinearOuter(OuterController):
         self.U_box = (ulo, uhi)
         self.offset_free = bool(offset_free)
         self.estimator: DisturbanceObserver | None = None
+        self.attitude_lag: InnerLoopModel | None = None
         extra_x: list[Zonotope] = []
         if self.offset_free:
             w_d = _offset_free_checks(
                 wind_bound, estimator_time_constant, disturbance_bound, sensor_max_loss, uhi
             )
-            model = DisturbanceModel(A, B, np.eye(6), B)  # d: input-channel disturbance
+            if attitude_lag is None:  # d: input-channel disturbance on (3.21)
+                model = DisturbanceModel(A, B, np.eye(6), B)
+            else:  # (3.21) seen through the closed attitude loop (inner_loop_model)
+                Al, Bl, Bdl = lagged_outer_model(self.period, attitude_lag, self.params)
+                model = DisturbanceModel(Al, Bl, np.eye(LAG_STATE_SIZE), Bdl)
+            self.attitude_lag = attitude_lag
             pole = math.exp(-self.period / float(estimator_time_constant))
             box = (-w_d, w_d.copy())
             self.estimator = DisturbanceObserver(
@@ -281,6 +294,11 @@ class LinearOuter(OuterController):
             ulo, uhi = ulo + w_d, uhi - w_d
             if scheme == "tube" and sensor_max_loss > 0:  # state error after lost steps
                 extra_x.append(_loss_error_set(A, B, wind_bound + w_d, sensor_max_loss - 1))
+        elif attitude_lag is not None:
+            raise ValueError(
+                "attitude_lag needs offset_free = True: only the offset-free estimator "
+                "predicts with the attitude loop's lag"
+            )
         elif sensor_max_loss:
             raise ValueError(
                 "sensor_max_loss > 0 needs offset_free = True: only the offset-free estimator "
@@ -327,6 +345,7 @@ class LinearOuter(OuterController):
         self._plan: Any = None
         self._j = 0
         self._z: np.ndarray | None = None  # estimator prior z_{k|k-1} = [x; d]
+        self._u_prev: np.ndarray | None = None  # last applied input (attitude_lag's ramp)
 
     def step(self, t, state12, ref, received: bool = True):
         """One outer update; ``received`` is False when the S-C packet of ``state12`` was lost
@@ -343,11 +362,12 @@ class LinearOuter(OuterController):
                 )
             e = _state(state12)[_LIN] - xr
         else:
+            nx = self.estimator.model.n
+            y = self._measure(state12) if received or self._z is None else None
             if self._z is None:  # x_hat_0: the initial state is known, dhat_0 = 0
-                self._z = self.estimator.initial(_state(state12)[_LIN])
-            y = _state(state12)[_LIN] if received else None
+                self._z = self.estimator.initial(y)
             z = self.estimator.correct(self._z, y)
-            x_s, u_s, saturated = self.target(z[6:], np.zeros(3))
+            x_s, u_s, saturated = self.target(z[nx:], np.zeros(3))
             e = z[:6] - xr - x_s
         sol = self.mpc.solve(e)
         fallback = not sol.feasible
@@ -365,6 +385,9 @@ class LinearOuter(OuterController):
             u = u + u_s  # inside U when feasible (v in U (-) box, |u_s| <= box)
             if fallback:
                 u = np.clip(u, *self.U_box)
+            if self.attitude_lag is not None and self._u_prev is None:
+                z[nx - 2 : nx] = u[:2]  # first update: the ramp starts at this command
+            self._u_prev = np.array(u)
             self._z = self.estimator.predict(z, u)
         T, q = linear_input_to_plant(u, self.psi_ref, self.params)
         info = {
@@ -377,9 +400,19 @@ class LinearOuter(OuterController):
             "fallback": fallback,
         }
         if self.estimator is not None:
-            info["d_hat"] = z[6:].copy()
+            info["d_hat"] = z[nx:].copy()
             info["target_saturated"] = saturated
         return float(T), np.asarray(q, dtype=float), info
+
+
+    def _measure(self, state12: np.ndarray) -> np.ndarray:
+        """The estimator's measurement: ``[p, v]`` in the order of (3.21), with
+        ``attitude_lag`` also the tilt, its rate and the previous command."""
+        x = _state(state12)
+        if self.attitude_lag is None:
+            return x[_LIN]
+        prev = np.zeros(2) if self._u_prev is None else self._u_prev[:2]
+        return lag_measurement(x, prev)
 
 
 def _offset_free_checks(wind_bound, tau, disturbance_bound, max_loss, uhi) -> float:
