@@ -70,29 +70,30 @@ def test_steady_wind_builtins_are_listed_and_offset_free():
 
 
 def test_steady_wind_hover_scenario_removes_the_offset():
-    """Nonlinear plant, 5 N steady force plus gusts, 4 s: measured 0.0001 m with, 0.038 m
-    without (the tube's stiff thesis weights keep the plain offset small)."""
+    """Nonlinear plant, 5 N steady force plus gusts, outer loop at 10 Hz, 6 s: measured
+    0.005 m with, 0.20 m without (issue 14: <= 0.02 m vs >= 0.1 m)."""
     def err(overrides):
         ds, row = run_quadrotor_scenario(load_scenario("steady-wind-hover", overrides))
         t = ds["t"].values
         sel = t >= t[-1] - 1.0 + 1e-9
         return float(np.linalg.norm(ds["p"].values[sel], axis=1).mean()), row
 
-    e_free, row = err(["simulation.duration=4.0"])
-    e_plain, _ = err(["simulation.duration=4.0", "control.offset_free=false"])
-    assert row["offset_free"] is True and row["infeasible_fraction"] == 0.0
-    assert e_free <= 0.02 and e_plain > 0.02 and e_plain >= 4 * e_free
+    e_free, row = err(["simulation.duration=6.0"])
+    e_plain, row_plain = err(["simulation.duration=6.0", "control.offset_free=false"])
+    assert row["offset_free"] is True and row["ratio"] == 5
+    assert row["infeasible_fraction"] == 0.0 and row_plain["infeasible_fraction"] == 0.0
+    assert e_free <= 0.02 and e_plain >= 0.1
 
 
 def test_steady_wind_hover_with_bounded_dropouts_via_keys():
-    """On the linear plant (perfect attitude); on the sliding-mode plant some Bounded(2, 3)
-    patterns destabilize the thesis' stiff loop (tests/control/test_offset_free_quadrotor.py)."""
+    """The sliding-mode plant with Bounded(2, 3) S-C dropouts, nominal scheme (the tube's W
+    for 3 lost steps does not fit at this bound: a clean DesignError); measured 0.009 m."""
     sc = load_scenario("steady-wind-hover", [
-        "simulation.duration=5.0", "control.scheme=nominal", "simulation.attitude=perfect",
+        "simulation.duration=6.0", "control.scheme=nominal",
         'network.sensor={model = "bounded", tau = 2, T = 3}',
     ])  # fmt: skip
-    ds, _ = run_quadrotor_scenario(sc)
-    assert not ds["received"].values.all()
+    ds, row = run_quadrotor_scenario(sc)
+    assert not ds["received"].values.all() and row["infeasible_fraction"] == 0.0
     t = ds["t"].values
     sel = t >= t[-1] - 1.0 + 1e-9
     assert np.linalg.norm(ds["p"].values[sel], axis=1).mean() <= 0.05

@@ -46,7 +46,14 @@ reference with zero velocity
 U`` whatever ``dhat``.  The tube's ``W`` becomes ``⊕_{i<=T} A^i B [-ebar, ebar]^3`` with
 ``ebar = wind_bound + disturbance_bound`` and ``T = sensor_max_loss`` (longest S-C loss run),
 and ``X`` is further shrunk by the state error after ``T`` lost steps (docs/decisions.md).
-``info`` then also has ``d_hat`` and ``target_saturated``.
+``info`` then also has ``d_hat`` and ``target_saturated``.  With ``attitude_lag`` (an
+:class:`~lossympc.control.inner_loop_model.InnerLoopModel`, offset-free only) the estimator
+predicts with (3.21) seen through the closed sliding-mode attitude loop
+(:func:`~lossympc.control.inner_loop_model.lagged_outer_model`, 12 states: ``[p, v]``, the
+tilt, its rate and the previous command; the received measurement then includes the
+attitude); the MPC and the tube still use (3.21).  Meant for the sliding-mode plant
+(``simulate(..., attitude="smc")`` with the same inner gains and period); default None: the
+prediction across lost packets takes the attitude equal to its reference.
 
 Infeasible solves (reported as ``feasible=False``): the linear schemes apply the next input of
 the last feasible plan with its feedback, ``u = ubar_j + K (e - xbar_j)``, and once the plan is
@@ -520,7 +527,8 @@ def make_outer(
                 "offset_free applies to the linear schemes 'nominal' and 'tube'; Lyapunov MPC "
                 "has no disturbance estimator (set offset_free = false or change the scheme)"
             )
-        for key in ("estimator_time_constant", "disturbance_bound", "sensor_max_loss"):
+        for key in ("estimator_time_constant", "disturbance_bound", "sensor_max_loss",
+                    "attitude_lag"):
             kwargs.pop(key, None)
         return LyapunovOuter(period, N=N, psi_ref=psi_ref, params=params, limits=limits,
                              **kwargs)  # fmt: skip
