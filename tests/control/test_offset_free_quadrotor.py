@@ -6,7 +6,7 @@ gusts), the thesis' weights ``Q = 10 I``, ``R = 0.001 I``.  The outer loop runs 
 (ratio 5, as in section 3.4.3 and in every flight stack: the position loop slower than the
 attitude loop; docs/decisions.md "Steady wind on the sliding-mode plant").  Measured (6 s
 flights, mean over the last second): without offset-free action nominal 0.21 m, tube 0.20 m;
-with it 0.001 m.  At ratio 1 (outer 50 Hz) the same weights make the horizontal velocity
+with it 0.006 m and 0.005 m.  At ratio 1 (outer 50 Hz) the same weights make the horizontal velocity
 loop deadbeat (LQR x-gain 5.0 rad/m): the plain offset is then only |d| / K_x = 0.039 m
 (tube) and 0.093 m (nominal), and Bounded(2, 3) dropouts destabilize that loop in 3 of 10
 patterns whatever the estimator's prediction model (docs/decisions.md).
@@ -99,7 +99,9 @@ def test_at_ratio_one_the_plain_offset_is_the_stiff_gains_static_offset():
 def test_offset_free_with_bounded_sc_dropouts_on_the_sliding_mode_plant(seed):
     """Bounded(2, 3) S-C dropouts (up to 3 lost outer packets, 0.3 s, in a row) on the
     sliding-mode plant at ratio 5, nominal scheme, estimator predicting with the attitude
-    loop's lag (lossympc.control.inner_loop_model): every pattern converges."""
+    loop's lag (lossympc.control.inner_loop_model): every pattern converges (measured: last
+    second 0.009-0.018 m).  At ratio 1 the thesis' deadbeat velocity gain diverges in 3 to 6
+    of these patterns whichever prediction the estimator uses (module docstring)."""
     sensor = Bounded(2, 3).sample(60, np.random.default_rng(seed))
     lost = ~sensor
     assert lost.mean() > 0.25

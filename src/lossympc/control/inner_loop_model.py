@@ -5,9 +5,10 @@ The outer MPC's own model (3.21) takes the attitude equal to its reference at on
 nonlinear plant the attitude follows ``q^r`` through the inner loop of
 :class:`~lossympc.control.attitude.SlidingModeAttitude` (poles ``lambda_q``, ``c_q``) fed by
 :class:`~lossympc.control.attitude.AttitudeReference`; an estimator that predicts the state
-over lost packets with (3.21) then believes a commanded tilt acted immediately, and with the
-thesis' stiff gains the loop closed on that belief diverges (docs/decisions.md).  This module
-gives the estimator the inner loop, linearised at hover:
+over lost packets with (3.21) then believes a commanded tilt acted immediately, and its
+prediction is off by the loop's lag (docs/decisions.md, "Steady wind on the sliding-mode
+plant", for what this does and does not fix).  This module gives the estimator the inner
+loop, linearised at hover:
 
 * per tilt axis the sliding-mode law enforces, with the torque held over each inner step
   ``h`` (zero-order hold, as the simulator applies it), ``q'' = -(lambda + c) (q' - r') -
