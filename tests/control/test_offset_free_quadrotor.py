@@ -101,7 +101,7 @@ def test_offset_free_with_bounded_sc_dropouts_on_the_sliding_mode_plant(seed):
     sliding-mode plant at ratio 5, nominal scheme, estimator predicting with the attitude
     loop's lag (lossympc.control.inner_loop_model): every pattern converges (measured: last
     second 0.009-0.018 m).  At ratio 1 the thesis' deadbeat velocity gain diverges in 3 to 6
-    of these patterns whichever prediction the estimator uses (module docstring)."""
+    of 10 seeded patterns whichever prediction the estimator uses (module docstring)."""
     sensor = Bounded(2, 3).sample(60, np.random.default_rng(seed))
     lost = ~sensor
     assert lost.mean() > 0.25

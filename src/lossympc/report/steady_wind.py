@@ -24,7 +24,7 @@ __all__ = ["STEADY_WIND_SCENARIOS", "run_steady_wind"]
 
 #: (built-in scenario, plant label) pairs of the section.
 STEADY_WIND_SCENARIOS = (
-    ("steady-wind-hover", "nonlinear plant, 5 N steady force + gusts"),
+    ("steady-wind-hover", "nonlinear plant, outer loop 10 Hz, 5 N steady force + gusts"),
     ("rotorpy-steady-wind", "RotorPy Hummingbird, 2 m/s steady wind + 0.5 m/s gusts"),
 )
 
