@@ -411,7 +411,6 @@ class LinearOuter(OuterController):
             info["target_saturated"] = saturated
         return float(T), np.asarray(q, dtype=float), info
 
-
     def _measure(self, state12: np.ndarray) -> np.ndarray:
         """The estimator's measurement: ``[p, v]`` in the order of (3.21), with
         ``attitude_lag`` also the tilt, its rate and the previous command."""
