@@ -248,11 +248,11 @@ class LinearOuter(OuterController):
         params: QuadrotorParams | None = None,
         limits: QuadrotorLimits | None = None,
         solver: Literal["daqp", "osqp"] = "daqp",
+        attitude_lag: InnerLoopModel | None = None,
         offset_free: bool = False,
         estimator_time_constant: float = ESTIMATOR_TIME_CONSTANT,
         disturbance_bound: float | np.ndarray | None = None,
         sensor_max_loss: int = 0,
-        attitude_lag: InnerLoopModel | None = None,
     ) -> None:
         if scheme not in ("nominal", "tube"):
             raise ValueError(f"scheme = {scheme!r}; LinearOuter runs 'nominal' or 'tube'")
@@ -521,13 +521,13 @@ def make_outer(
     schemes (tube disturbance set; state-set shift of the tracking form).
     """
     if scheme == "lyapunov":
+        kwargs.pop("attitude_lag", None)  # offset-free only: refused with offset_free below
         if kwargs.pop("offset_free", False):
             raise ValueError(
                 "offset_free applies to the linear schemes 'nominal' and 'tube'; Lyapunov MPC "
                 "has no disturbance estimator (set offset_free = false or change the scheme)"
             )
-        for key in ("estimator_time_constant", "disturbance_bound", "sensor_max_loss",
-                    "attitude_lag"):
+        for key in ("estimator_time_constant", "disturbance_bound", "sensor_max_loss"):
             kwargs.pop(key, None)
         return LyapunovOuter(period, N=N, psi_ref=psi_ref, params=params, limits=limits,
                              **kwargs)  # fmt: skip
