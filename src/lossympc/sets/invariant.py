@@ -348,8 +348,16 @@ def mrpi(
     directions: np.ndarray | None = None,
     extra_directions: np.ndarray | None = None,
     s_max: int = 10000,
+    form: str = "polytope",
+    rel_eps: float | None = None,
 ) -> InvariantSet:
     """ε-outer approximation of the minimal RPI set of ``x+ = Φ x + w``, ``w in W``.
+
+    ``form="zonotope"`` returns a :class:`Zonotope` instead (any dimension, coupled or not,
+    zonotopic W): within ``eps`` and, with ``rel_eps``, within the factor ``1 + rel_eps`` of
+    the minimal RPI set in every direction, certified by a generator map
+    (:func:`lossympc.sets.zonotope_rpi.mrpi_zonotope`; ``directions`` are not used). The
+    default ``form="polytope"`` is described below.
 
     Raković et al. 2005: with ``Φ^s W ⊆ α W``, ``F(α, s) = (1-α)^{-1} ⊕_{i<s} Φ^i W``
     is RPI and ``F_∞ ⊆ F(α, s) ⊆ F_∞ ⊕ ε B_∞``; ``s`` is the smallest with
@@ -388,18 +396,31 @@ def mrpi(
         Template normals the result must have (e.g. the facets of X and the rows of K).
     s_max : int
         Largest number of terms of the truncated sum.
+    form : str
+        ``"polytope"`` (default) or ``"zonotope"`` (see above).
+    rel_eps : float, optional
+        Relative accuracy in every direction, ``form="zonotope"`` only.
 
     Returns
     -------
     InvariantSet
-        ``.set`` the RPI polytope Z, ``.certificate`` the LP check ``Φ Z ⊕ W ⊆ Z``,
-        ``.info`` the method, ``s``, and the achieved ``eps``.
+        ``.set`` the RPI polytope Z (a :class:`Zonotope` with ``form="zonotope"``),
+        ``.certificate`` the LP check ``Φ Z ⊕ W ⊆ Z``, ``.info`` the method, ``s``, and the
+        achieved ``eps``.
 
     Raises
     ------
     NoInvariantSetError
         When Φ has spectral radius >= 1 (no bounded RPI set), or the method did not converge.
     """
+    if form == "zonotope":
+        from .zonotope_rpi import mrpi_zonotope
+
+        return mrpi_zonotope(Phi, W, eps, rel_eps=rel_eps, s_max=s_max)
+    if form != "polytope":
+        raise ValueError(f"mRPI: form must be 'polytope' or 'zonotope', got {form!r}")
+    if rel_eps is not None:
+        raise ValueError("mRPI: rel_eps needs form='zonotope'")
     t0 = time.perf_counter()
     Phi = np.atleast_2d(np.asarray(Phi, dtype=float))
     n = Phi.shape[0]

@@ -108,7 +108,42 @@ class Zonotope:
         return self.c - r, self.c + r
 
     def contains_points(self, X: Any, tol: float = 1e-9) -> np.ndarray | bool:
-        return self.to_polytope().contains_points(X, tol)
+        """Membership of points ``X`` ((n,) or (k, n), units of x), up to ``tol`` (relative
+        in the generator coefficients): through the vertices when they are cheap (2-D, or at
+        most 16 generators), else one LP per point, ``min ||xi||_inf`` s.t. ``G xi = x - c``."""
+        n, p = self.G.shape
+        if n == 2 or p <= 16:
+            return self.to_polytope().contains_points(X, tol)
+        X = np.asarray(X, dtype=float)
+        single = X.ndim == 1
+        pts = np.atleast_2d(X)
+        out = np.array([self.gauge(x) <= 1.0 + tol for x in pts])
+        return bool(out[0]) if single else out
+
+    def gauge(self, x: Any) -> float:
+        """``min ||xi||_inf`` over ``G xi = x - c`` (``inf`` when ``x - c`` is outside the span
+        of the generators): ``x`` lies in the zonotope iff the gauge is at most 1."""
+        from scipy.optimize import linprog
+
+        from .lp import LPError
+
+        n, p = self.G.shape
+        d = np.asarray(x, dtype=float).reshape(-1) - self.c
+        if p == 0:
+            return 0.0 if np.allclose(d, 0.0) else np.inf
+        # variables (xi, t): min t, G xi = d, -t <= xi <= t
+        cost = np.zeros(p + 1)
+        cost[-1] = 1.0
+        eye = np.eye(p)
+        A_ub = np.block([[eye, -np.ones((p, 1))], [-eye, -np.ones((p, 1))]])
+        res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(2 * p),
+                      A_eq=np.hstack([self.G, np.zeros((n, 1))]), b_eq=d,
+                      bounds=[(None, None)] * p + [(0, None)], method="highs")
+        if res.status == 2:
+            return np.inf
+        if res.status != 0:
+            raise LPError(f"zonotope membership LP failed: {res.message}")
+        return float(res.x[-1])
 
 
 def _vertices_2d(c: np.ndarray, G: np.ndarray) -> np.ndarray:
