@@ -1,5 +1,6 @@
 """Set-engine benchmark: mRPI of random coupled systems (n = 2..8), dropout sets of a coupled
-4-state system, thesis-ch2 sets, the quadrotor mRPI (and, with --gain-search, the gain search).
+4-state system, the zonotope-form mRPI of coupled tube loops against the polytope engine in
+random directions, thesis-ch2 sets, the quadrotor mRPI (and, with --gain-search, the gain search).
 
 Side by side in one process: our template/support-function GRPI against the plain vertex
 iteration of Algorithm 1 (Minkowski sums of vertex sets and a convex hull per step) to the
@@ -95,6 +96,81 @@ def bench_mrpi(repeat: int) -> list[dict]:
     return rows
 
 
+def mass_chain(masses: int, dt: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Unit masses in a chain, springs k = 1 and dampers c = 0.05 between neighbours, forces on
+    the first and (for 3 masses) the last mass; ZOH at dt (2·masses states)."""
+    n = 2 * masses
+    Ac = np.zeros((n, n))
+    for i in range(masses):
+        Ac[2 * i, 2 * i + 1] = 1.0
+    for i in range(masses - 1):
+        for a, b in ((i, i + 1), (i + 1, i)):
+            Ac[2 * a + 1, [2 * a, 2 * b, 2 * a + 1, 2 * b + 1]] += [-1.0, 1.0, -0.05, 0.05]
+    inputs = [0] if masses == 2 else [0, masses - 1]
+    Bc = np.zeros((n, len(inputs)))
+    for j, i in enumerate(inputs):
+        Bc[2 * i + 1, j] = 1.0
+    E = sla.expm(np.block([[Ac, Bc], [np.zeros((len(inputs), n + len(inputs)))]]) * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def _tail(Phi: np.ndarray, half: np.ndarray, s: int) -> float:
+    """``Σ_{j>=s} ||Φ^j||_2 |half|_2`` (upper bound on the support of ``Φ^s F_∞``)."""
+    p, Pp = 1, Phi.copy()
+    while np.linalg.norm(Pp, 2) >= 1:
+        Pp, p = Pp @ Phi, p + 1
+    head = sum(np.linalg.norm(np.linalg.matrix_power(Phi, s + r), 2) for r in range(p))
+    return float(head / (1 - np.linalg.norm(Pp, 2)) * np.linalg.norm(half))
+
+
+def bench_mrpi_zonotope(repeat: int) -> list[dict]:
+    """Issue 8, tube Z in random directions: ``mrpi(..., form="zonotope", rel_eps=0.02)``
+    against the polytope engine, on the coupled tube loops (two masses, 4 states, K =
+    dlqr(I, 0.01); three masses, 6 states, K = dlqr(I, 0.1 I); W = ±0.01 / ±(0.01, 0.02)) and
+    random dense systems (ρ = 0.95, W = ±1). Ratio ``h_Z / (h_{F_600} + tail)`` over 2000
+    random unit directions (seed 7)."""
+    cases = []
+    for masses, r in ((2, 0.01), (3, 0.1)):
+        A, B = mass_chain(masses)
+        K, _ = dlqr(A, B, np.eye(2 * masses), r * np.eye(B.shape[1]))
+        half = np.tile([0.01, 0.02 if masses == 3 else 0.01], masses)
+        cases.append((f"{masses} masses tube", A + B @ K, half))
+    for n in (4, 6, 8):
+        cases.append((f"dense rho0.95 n={n}", coupled_system(n, "rho0.95"), np.ones(n)))
+    rows = []
+    for name, Phi, half in cases:
+        n = len(half)
+        W = Polytope.from_box(-half, half)
+        D = np.random.default_rng(7).standard_normal((2000, n))
+        D /= np.linalg.norm(D, axis=1, keepdims=True)
+        hF, P = np.zeros(len(D)), np.eye(n)
+        for _ in range(600):
+            hF += np.abs(D @ P) @ half
+            P = Phi @ P
+        upper = hF + _tail(Phi, half, 600)
+        t, Z, (lo, hi) = _timed(
+            lambda Phi=Phi, W=W: mrpi(Phi, W, 1.0, form="zonotope", rel_eps=0.02), repeat)
+        rz = Z.set.support(D) / upper
+        t_p, Zp = _median(lambda Phi=Phi, W=W: mrpi(Phi, W, 1e-3), 1)
+        rp = support_lp(Zp.set.A, Zp.set.b, D) / upper
+        row = {"system": name, "n": n, "seconds_median": t, "seconds_min": lo,
+               "seconds_max": hi, "certified": Z.certificate.passed,
+               "generators": Z.info["generators"], "s": Z.info["s"],
+               "ratio_bound": Z.info["ratio_bound"], "ratio_max": float(np.max(rz)),
+               "ratio_median": float(np.median(rz)), "polytope_seconds": t_p,
+               "polytope_facets": Zp.set.n_constraints,
+               "polytope_ratio_max": float(np.max(rp)),
+               "polytope_ratio_median": float(np.median(rp))}
+        rows.append(row)
+        print(f"mRPI zonotope {name:20s}: {t * 1e3:7.1f} ms [{lo * 1e3:.1f}..{hi * 1e3:.1f}]"
+              f"  certified {row['certified']}  {row['generators']} generators (s = {row['s']})"
+              f"  ratio max {row['ratio_max']:.4f} median {row['ratio_median']:.4f}"
+              f" (bound {row['ratio_bound']:.4f}) | polytope engine {t_p:.2f} s,"
+              f" {row['polytope_facets']} facets, max {row['polytope_ratio_max']:.2f}"
+              f" median {row['polytope_ratio_median']:.2f}")
+    return rows
+
+
 def cart_pole(dt: float = 0.05):
     """Linearized cart-pole (M = 1, m = 0.1, l = 0.5), outputs x and θ, ZOH at dt."""
     M, m, l, g = 1.0, 0.1, 0.5, 9.81
@@ -168,7 +244,9 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     ap.add_argument("--gain-search", action="store_true", help="also time the gain search")
     args = ap.parse_args()
-    res: dict = {"mrpi": bench_mrpi(args.repeat), "dropout_cart_pole": bench_dropout(args.repeat)}
+    res: dict = {"mrpi": bench_mrpi(args.repeat),
+                 "mrpi_zonotope": bench_mrpi_zonotope(args.repeat),
+                 "dropout_cart_pole": bench_dropout(args.repeat)}
     sc = load_scenario("thesis-ch2")
     A, B, C = sc.A, sc.B, sc.C
     W, V = sc.W, sc.V
