@@ -228,7 +228,7 @@ def mrpi_zonotope(
             " use form='polytope'"
         )
     Z = Zonotope(cZ, G)
-    hb = Z.support(np.vstack([np.eye(n), -np.eye(n)]))
+    hb = np.abs(G).sum(axis=1)  # h_{Z - c}(±e_j): Z - c ⊆ Λ (F_∞ - c)
     Lam = float(lam[-1])
     cert = Certificate(
         "mRPI", margin, margin, s, time.perf_counter() - t0, 1, G.shape[1],
