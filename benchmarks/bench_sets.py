@@ -162,13 +162,192 @@ def _msum(P, Q):
     return S[ConvexHull(S).vertices] if len(S) > 3 else S
 
 
+def _decline_planar():
+    """Context: make ``lossympc.sets.invariant`` take its general LP path (the 2-D fast path of
+    sets/planar.py declines), as before the fast path existed."""
+    import contextlib
+    from types import SimpleNamespace
+
+    from lossympc.sets import invariant
+
+    @contextlib.contextmanager
+    def ctx():
+        old = invariant._planar
+        invariant._planar = lambda: SimpleNamespace(mrpi_planar=lambda *a: None,
+                                                    mpi_planar=lambda *a: None)
+        try:
+            yield
+        finally:
+            invariant._planar = old
+
+    return ctx()
+
+
+def hull_vertex_sum(Phi: np.ndarray, Wv: np.ndarray, s: int, scale: float) -> np.ndarray:
+    """Baseline: ``scale · ⊕_{i<s} Φ^i W`` by plain vertex sums, ``scipy.spatial.ConvexHull``
+    after each sum (no H-form, no certificate)."""
+    V = Wv.copy()
+    Pk = Phi.copy()
+    for _ in range(1, s):
+        S = (V[:, None, :] + (Wv @ Pk.T)[None, :, :]).reshape(-1, 2)
+        V = S[ConvexHull(S).vertices]
+        Pk = Phi @ Pk
+    return scale * V
+
+
+def bench_planar(repeat: int) -> list[dict]:
+    """2-D fast path (sets/planar.py) vs the LP path vs plain ConvexHull vertex sums,
+    interleaved (A, B, C, A, B, C, ...), medians [min..max]; sets compared in 720 directions."""
+    rows = []
+    D = np.column_stack([np.cos(np.linspace(0, 2 * np.pi, 720, endpoint=False)),
+                         np.sin(np.linspace(0, 2 * np.pi, 720, endpoint=False))])
+    sc = load_scenario("thesis-ch2")
+    Kc = np.array([[-5.0384, -5.1376]])
+    cases = [(f"mRPI 2-D {kind}", coupled_system(2, kind)) for kind in ("norm0.8", "rho0.95")]
+    for name, Phi in cases:
+        W = Polytope.from_box(-np.ones(2), np.ones(2))
+        fast = mrpi(Phi, W, 1e-3)
+        with _decline_planar():
+            slow = mrpi(Phi, W, 1e-3)
+        s, scale = fast.info["s"], 1 / (1 - fast.info["alpha"])
+        Wv = W.vertices
+        times: dict[str, list[float]] = {"fast": [], "lp": [], "hull": []}
+        for _ in range(repeat):
+            for key in times:
+                t0 = time.perf_counter()
+                if key == "fast":
+                    mrpi(Phi, W, 1e-3)
+                elif key == "lp":
+                    with _decline_planar():
+                        mrpi(Phi, W, 1e-3)
+                else:
+                    Vh = hull_vertex_sum(Phi, Wv, s, scale)
+                times[key].append(time.perf_counter() - t0)
+        hf = fast.set.support(D)
+        rows.append(_planar_row(name, times, hf, support_lp(slow.set.A, slow.set.b, D),
+                                (D @ Vh.T).max(axis=1), fast, slow))
+    # X_f of thesis-ch2 (maximal positively invariant set): fast vs LP (no hull baseline)
+    Phi = sc.A + sc.B @ Kc
+    X = sc.X & Polytope(sc.U.A @ Kc, sc.U.b)
+    times = {"fast": [], "lp": []}
+    for _ in range(repeat):
+        for key in times:
+            t0 = time.perf_counter()
+            if key == "fast":
+                fast = max_positively_invariant(Phi, X)
+            else:
+                with _decline_planar():
+                    slow = max_positively_invariant(Phi, X)
+            times[key].append(time.perf_counter() - t0)
+    rows.append(_planar_row("X_f thesis-ch2 (MPI)", times, fast.set.support(D),
+                            support_lp(slow.set.A, slow.set.b, D), None, fast, slow))
+    return rows
+
+
+def _planar_row(name, times, hf, hs, hh, fast, slow) -> dict:
+    med = {k: statistics.median(v) for k, v in times.items()}
+    row = {"case": name, **{f"{k}_s_median": v for k, v in med.items()},
+           **{f"{k}_s_min": min(v) for k, v in times.items()},
+           **{f"{k}_s_max": max(v) for k, v in times.items()},
+           "lp_over_fast": med["lp"] / med["fast"],
+           "max_rel_support_diff_fast_vs_lp": float(np.max(np.abs(hf - hs)) / np.max(hs)),
+           "fast_certified": fast.certificate.passed, "lp_certified": slow.certificate.passed,
+           "fast_cert_margin": fast.certificate.margin, "lp_cert_margin": slow.certificate.margin,
+           "fast_facets": fast.set.n_constraints, "lp_facets": slow.set.n_constraints}
+    if hh is not None:
+        row["fast_over_hull"] = med["fast"] / med["hull"]
+        row["max_rel_support_diff_fast_vs_hull"] = float(np.max(np.abs(hf - hh)) / np.max(hh))
+    spread = "  ".join(f"{k} {med[k] * 1e3:.2f} ms [{min(v) * 1e3:.2f}..{max(v) * 1e3:.2f}]"
+                       for k, v in times.items())
+    print(f"{name:22s}: {spread}  lp/fast {row['lp_over_fast']:.1f}x"
+          + (f"  fast/hull {row['fast_over_hull']:.2f}x" if hh is not None else "")
+          + f"  |h_fast - h_lp| <= {row['max_rel_support_diff_fast_vs_lp']:.1e} (rel.)"
+          f"  certified {row['fast_certified']}/{row['lp_certified']}")
+    return row
+
+
+def compare_template_vertex(O_template: Polytope, Vb: np.ndarray) -> dict:
+    """What the "vertex iteration vs template" speed-up compares: the template O (outer bound
+    in its template normals, inflated for the certificate) against the vertex-iteration
+    polygon, by support functions in 3600 directions."""
+    t = np.linspace(0, 2 * np.pi, 3600, endpoint=False)
+    D = np.column_stack([np.cos(t), np.sin(t)])
+    ratio = O_template.support(D) / (D @ Vb.T).max(axis=1)
+    return {"template_over_vertex_max": float(ratio.max()),
+            "template_over_vertex_min": float(ratio.min()),
+            "template_over_vertex_median": float(np.median(ratio)),
+            "template_facets": O_template.n_constraints}
+
+
+def _template_vs_vertex(repeat: int, K=None, L=None) -> dict:
+    """thesis-ch2's GRPI O alone: template engine (with and without its certificate) against
+    Algorithm 1 by plain vertex iteration, interleaved; and how the two sets differ."""
+    sc = load_scenario("thesis-ch2")
+    A, B, C, W, V = sc.A, sc.B, sc.C, sc.W, sc.V
+    sensor = (sc.sensor["tau"], sc.sensor["T"])
+    if K is None:
+        K, L, _ = search_gains(A, B, C, sc.Q, sc.R, W, V, sc.X, sc.U, sc.N, sensor,
+                               (sc.actuator["tau"], sc.actuator["T"]), x0=sc.x0 - sc.e0)
+    from lossympc.sets import grpi
+    from lossympc.sets.template import default_directions, merge_directions
+
+    A1 = A + L @ C
+    W1 = LinearSum([(np.eye(2), W), (L, V)])
+    W1v = W1.vertices
+    F = merge_directions(default_directions(2), np.vstack([K, np.eye(2)]))  # as dropout_sets
+    runs = {
+        "template_O_certified": lambda: grpi(A1, A, W1, W, *sensor, directions=F),
+        "template_O_uncertified": lambda: grpi(A1, A, W1, W, *sensor, directions=F,
+                                               certify=False),
+        "vertex": lambda: vertex_grpi(A1, A, W1v, W.vertices, *sensor),
+    }
+    times: dict[str, list[float]] = {k: [] for k in runs}
+    out: dict = {}
+    for _ in range(repeat):
+        for k, fn in runs.items():
+            t0 = time.perf_counter()
+            out[k] = fn()
+            times[k].append(time.perf_counter() - t0)
+    O, (Vb, it_b) = out["template_O_certified"], out["vertex"]
+    res = {f"{k}_s": statistics.median(v) for k, v in times.items()}
+    res |= {f"{k}_s_min": min(v) for k, v in times.items()}
+    res |= {f"{k}_s_max": max(v) for k, v in times.items()}
+    res |= compare_template_vertex(O.set, Vb)
+    res |= {"template_iterations": O.certificate.iterations,
+            "template_uncertified_iterations": out["template_O_uncertified"]
+            .certificate.iterations,
+            "vertex_iterations": it_b, "vertex_vertices": len(Vb), "repeat": repeat,
+            "speedup_certified": res["vertex_s"] / res["template_O_certified_s"],
+            "speedup_uncertified": res["vertex_s"] / res["template_O_uncertified_s"]}
+    print(f"GRPI O of thesis-ch2: vertex iteration {res['vertex_s']:.3f} s ({it_b} it,"
+          f" {len(Vb)} vertices); template {res['template_O_certified_s']:.3f} s certified /"
+          f" {res['template_O_uncertified_s']:.3f} s not ({O.certificate.iterations} /"
+          f" {res['template_uncertified_iterations']} it, {O.set.n_constraints} facets):"
+          f" {res['speedup_certified']:.0f}x / {res['speedup_uncertified']:.0f}x;"
+          f" h_template / h_vertex in [{res['template_over_vertex_min']:.4f},"
+          f" {res['template_over_vertex_max']:.4f}] (median"
+          f" {res['template_over_vertex_median']:.4f}) over 3600 directions")
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--out", default=None)
     ap.add_argument("--gain-search", action="store_true", help="also time the gain search")
+    ap.add_argument("--planar-only", action="store_true",
+                    help="only the 2-D fast path comparison (and the template/vertex O)")
     args = ap.parse_args()
-    res: dict = {"mrpi": bench_mrpi(args.repeat), "dropout_cart_pole": bench_dropout(args.repeat)}
+    planar = bench_planar(args.repeat)
+    if args.planar_only:
+        res = {"planar": planar, "template_vs_vertex": _template_vs_vertex(args.repeat),
+               "repeat": args.repeat}
+        if args.out:
+            with open(args.out, "w") as fh:
+                json.dump(res, fh, indent=2)
+        return
+    res: dict = {"planar": planar, "mrpi": bench_mrpi(args.repeat),
+                 "dropout_cart_pole": bench_dropout(args.repeat)}
     sc = load_scenario("thesis-ch2")
     A, B, C = sc.A, sc.B, sc.C
     W, V = sc.W, sc.V
@@ -184,10 +363,9 @@ def main() -> None:
         lambda: dropout_sets(A, B, C, K, L, W, V, sensor, actuator, certify=False), args.repeat)
     t_cert, sets_c = _median(
         lambda: dropout_sets(A, B, C, K, L, W, V, sensor, actuator, certify=True), args.repeat)
-    A1 = A + L @ C
-    W1v = LinearSum([(np.eye(2), W), (L, V)]).vertices
-    t_vert, (Vb, it_b) = _median(
-        lambda: vertex_grpi(A1, A, W1v, W.vertices, *sensor), max(1, args.repeat // 2))
+    tv = _template_vs_vertex(max(1, args.repeat // 2), K, L)
+    res["template_vs_vertex"] = tv
+    t_vert, it_b, nv = tv["vertex_s"], tv["vertex_iterations"], tv["vertex_vertices"]
     # quadrotor 6-state loop (3.21), dt = 0.02, K = dlqr(Q = 10 I, R = 0.001 I)
     Aq, Bq = linear_discrete(0.02)
     Kq, _ = dlqr(Aq, Bq, 10 * np.eye(6), 0.001 * np.eye(3))
@@ -200,7 +378,7 @@ def main() -> None:
         "gain_search_evaluations": info["evaluations"],
         "grpi_vertex_baseline_s": t_vert,
         "grpi_vertex_baseline_iterations": it_b,
-        "grpi_vertex_baseline_vertices": len(Vb),
+        "grpi_vertex_baseline_vertices": nv,
         "grpi_template_iterations": sets["O"].certificate.iterations,
         "quadrotor_mrpi_s": t_quad,
         "quadrotor_mrpi_eps_achieved": Zq.info["eps_achieved"],
@@ -210,7 +388,7 @@ def main() -> None:
     print(f"thesis-ch2 O, E, S (template, no certificate) : {t_sets:8.3f} s  (goal <= 0.5 s)")
     print(f"thesis-ch2 O, E, S with LP certificates       : {t_cert:8.3f} s")
     print(f"Algorithm 1 by vertex iteration (baseline, O) : {t_vert:8.3f} s"
-          f"  ({it_b} it, {len(Vb)} vertices)")
+          f"  ({it_b} it, {nv} vertices)")
     if args.gain_search:
         print(f"gain search ({info['evaluations']} candidates)               : {t_search:8.3f} s"
               "  (goal <= 10 s)")

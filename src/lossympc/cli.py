@@ -634,10 +634,15 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, metavar="FILE.json")
     p.add_argument("--quick", action="store_true", help="short runs (for smoke tests)")
     _add_force(p)
+    p.add_argument("--scaling", action="store_true",
+                   help="scaling curves instead (--out is then a folder): step vs N, sets vs"
+                        " T, mRPI vs n, campaign vs workers, as JSON, CSV and PNG")
     p.set_defaults(func=_cmd_bench)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.scaling:
+        return _cmd_bench_scaling(args)
     _check_output_path(args.out, "--out", args.force)
     from lossympc.bench import run_bench
 
@@ -654,6 +659,24 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"thesis-ch2 episodes per second (one core): {res['episodes_per_s']:.0f}")
     _say_created(created)
     print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_bench_scaling(args: argparse.Namespace) -> int:
+    """``lossympc bench --scaling --out DIR`` (lossympc.bench_scaling)."""
+    out: Path = args.out
+    check_output_dir(out, "--out", follow_symlink=args.force)
+    new_parents = folders_to_create(out.parent, "--out", follow_symlink=args.force)
+    from lossympc.bench_scaling import run_scaling
+
+    doc = run_scaling(out, quick=args.quick)
+    _say_created(new_parents)
+    for name, c in doc["curves"].items():
+        slopes = ", ".join(f"{k} {v['slope']:.2f}" for k, v in c["series"].items()
+                           if v["slope"] is not None)
+        print(f"{name:20s} log-log slope: {slopes}")
+    print(f"wrote {out / 'scaling.json'}, {out / 'scaling.csv'} and"
+          f" {len(doc['figures'])} PNG plots in {out}")
     return 0
 
 

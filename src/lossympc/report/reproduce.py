@@ -103,6 +103,9 @@ def reproduce(out_dir: str | Path, only: Sequence[str] | None = None,
         with prog.part(ch, _WHAT.get(ch, "")) as log:
             results[ch] = _RUNNERS[ch](out, report, quick, log)
         results[ch]["seconds"] = time.perf_counter() - t0
+    from .scaling import add_scaling_section  # reads lossympc bench --scaling's file
+
+    results["scaling"] = add_scaling_section(report, out)
     (out / "results.json").write_text(json.dumps(results, indent=2, default=str))
     path = report.write(out)
     prog.finish()

@@ -62,6 +62,12 @@ def _with_vertices(P: Polytope) -> Polytope:
     return P
 
 
+def _planar():
+    from . import planar  # imported lazily: planar.py builds InvariantSet from this module
+
+    return planar
+
+
 def _mpow(M: np.ndarray, k: int) -> np.ndarray:
     return np.linalg.matrix_power(M, k)
 
@@ -95,6 +101,8 @@ def _start(F: np.ndarray, branches: list[tuple[np.ndarray, Any]], O0: Any | None
     offs = _offsets(F, branches)
     if O0 is None:
         return offs.max(axis=0)
+    if isinstance(O0, Polytope) and O0.dim <= 3:
+        O0 = _with_vertices(O0)  # one Qhull call instead of an LP per map
     h = np.vstack([support(O0, F @ M) for M, _ in branches])
     # the fixed point must contain O_0 itself (e.g. an initial estimation error)
     return np.maximum(np.max(h + offs, axis=0), support(O0, F))
@@ -418,6 +426,8 @@ def mrpi(
             return _mrpi_product(Phi, Wz, blocks, eps, t0)
     if n >= 4:
         return _mrpi_template(Phi, W, eps, directions, extra_directions, s_max, t0)
+    if n == 2 and (fast := _planar().mrpi_planar(Phi, W, eps, s_max, t0)) is not None:
+        return fast  # exact polygons, same recursion and certificate (sets/planar.py)
     Wp = Wh if Wh is not None else _as_polytope(W)
     if Wp is not None and _interior_origin(Wp):
         Z, s, alpha, achieved = _rakovic(Phi, W, Wp, eps, s_max, directions, extra_directions)
@@ -731,6 +741,8 @@ def max_positively_invariant(
             f"X_f: the terminal closed loop has spectral radius {rho:.4f} >= 1; use a"
             " stabilizing gain"
         )
+    if Phi.shape[0] == 2 and (fast := _planar().mpi_planar(Phi, X, k_max, t0)) is not None:
+        return fast  # exact vertices instead of LPs (sets/planar.py)
     H, h = X.A, X.b
     rows_A, rows_b = [H], [h]
     Pk = np.eye(Phi.shape[0])
