@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean browser docs
+.PHONY: run test lint bench bench-scaling clean browser docs
 
 $(STAMP): pyproject.toml
 	@echo "make: creating the virtual environment $(VENV) and installing lossympc into it"
@@ -42,7 +42,13 @@ test: $(STAMP) browser
 	$(MAKE) --no-print-directory docs
 	$(BIN)/python -m pytest
 
-bench: $(STAMP)
+# scaling curves (JSON, CSV, PNG) into $(SCALING_OUT); `make run` afterwards shows them in the
+# report. SCALING_OUT=benchmarks/figures refreshes the committed figures; QUICK=1 a short run.
+SCALING_OUT ?= out/scaling
+bench-scaling: $(STAMP)
+	$(BIN)/lossympc bench --scaling --out $(SCALING_OUT) $(if $(QUICK),--quick,)
+
+bench: $(STAMP) bench-scaling
 	mkdir -p out
 	$(BIN)/python benchmarks/bench_sets.py --out out/bench_sets.json
 	$(BIN)/python benchmarks/bench_controller.py --out out/bench_controller.json

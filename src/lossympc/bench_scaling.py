@@ -346,7 +346,7 @@ def run_scaling(out_dir: str | os.PathLike, *, quick: bool = False,
 
     ``quick`` (about a minute on an idle 2-core machine): fewer repetitions, 100 steps per
     step-time repetition and 1000 campaign episodes; the full run uses 7 repetitions
-    (3 for the campaign), 300 steps and 10,000 episodes.
+    (3 for the campaign), 300 steps and 4000 episodes.
     """
     names = list(CURVES if curves is None else curves)
     bad = [c for c in names if c not in CURVES]
@@ -360,7 +360,7 @@ def run_scaling(out_dir: str | os.PathLike, *, quick: bool = False,
         "sets_vs_T": lambda: sets_vs_T(reps, log=log),
         "mrpi_vs_n": lambda: mrpi_vs_n(reps, log=log),
         "campaign_vs_workers": lambda: campaign_vs_workers(
-            2 if quick else 3, 1000 if quick else 10000, log=log),
+            2 if quick else 3, 1000 if quick else 4000, log=log),
     }
     results = {n: runners[n]() for n in names}
     return write_scaling(out, results, quick=quick, seconds=time.perf_counter() - t0)
