@@ -630,7 +630,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="controller step vs raw DAQP/OSQP, episodes per second")
+    p = sub.add_parser("bench", help="controller step vs DAQP and OSQP baselines; episodes/s")
     p.add_argument("--out", required=True, type=Path, metavar="FILE.json")
     p.add_argument("--quick", action="store_true", help="short runs (for smoke tests)")
     _add_force(p)
@@ -645,13 +645,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     created = _written_with_parents(
         [(args.out, "--out")], lambda: write_json_atomic(args.out, res, args.force), args.force
     )
-    def f(v: Any) -> str:
-        return "n/a" if v is None else f"{v:.1f}"
+    from lossympc.bench import summary_lines
 
-    for c in res["cases"]:
-        print(f"{c['name']:36s} ours {f(c['project_us'])} us, raw daqp {f(c['daqp_us'])} us,"
-              f" raw osqp {f(c['osqp_us'])} us, ratio vs daqp {c['ratio_vs_daqp']:.2f}")
-    print(f"thesis-ch2 episodes per second (one core): {res['episodes_per_s']:.0f}")
+    for line in summary_lines(res):
+        print(line)
     _say_created(created)
     print(f"wrote {args.out}")
     return 0

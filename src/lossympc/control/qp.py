@@ -46,6 +46,7 @@ __all__ = [
     "ParametricQP",
     "QPResult",
     "Solver",
+    "SolverForm",
     "solve_daqp_raw",
     "solve_osqp_raw",
 ]
@@ -213,6 +214,72 @@ def _clip_inf(v: np.ndarray) -> np.ndarray:
     return np.clip(v, -DAQP_INF, DAQP_INF)
 
 
+@dataclass(frozen=True)
+class SolverForm:
+    """``min 0.5 z'Hz + (f0 + F θ)'z  s.t.  bl0 + Sl θ <= [z[:n_simple]; A z] <= bu0 + Su θ``.
+
+    The first ``n_simple`` entries of the bounds are simple bounds on ``z[:n_simple]``
+    (DAQP's convention; ``±DAQP_INF`` where a variable has none), the rest belong to the
+    rows of ``A`` (``(n_rows, nz)``). Infinite sides are clipped to ``±DAQP_INF``.
+    ``chk_c + chk_S θ >= 0`` are the theta-only rows (checked before any solve);
+    ``n_bounded`` counts the variables with a simple bound.
+    """
+
+    H: np.ndarray
+    f0: np.ndarray
+    F: np.ndarray
+    A: np.ndarray
+    bu0: np.ndarray
+    Su: np.ndarray
+    bl0: np.ndarray
+    Sl: np.ndarray
+    n_simple: int
+    n_bounded: int
+    chk_c: np.ndarray
+    chk_S: np.ndarray
+    empty: bool
+
+
+def _solver_form(
+    H: np.ndarray, f0: np.ndarray, F: np.ndarray, r: _Rows, nt: int, simple_bounds: bool
+) -> SolverForm:
+    nz = H.shape[0]
+    if simple_bounds:
+        # simple bounds: rows equal to e_j, one per variable j (DAQP: first ms variables)
+        unit = (np.count_nonzero(r.A, axis=1) == 1) & (np.abs(r.A.max(axis=1) - 1.0) == 0.0)
+        var = np.where(unit, np.argmax(r.A, axis=1), -1)
+        first: dict[int, int] = {}
+        for i in np.flatnonzero(unit):
+            first.setdefault(int(var[i]), int(i))
+        simple = np.array(sorted(first.values(), key=lambda i: var[i]), dtype=int)
+    else:
+        var = np.zeros(0, dtype=int)
+        simple = np.zeros(0, dtype=int)
+    ms = int(var[simple].max()) + 1 if simple.size else 0
+    general = np.setdiff1d(np.arange(r.A.shape[0]), simple)
+    cu = np.full(ms, DAQP_INF)
+    cl = np.full(ms, -DAQP_INF)
+    Su = np.zeros((ms, nt))
+    Sl = np.zeros((ms, nt))
+    j = var[simple]
+    cu[j], cl[j], Su[j], Sl[j] = r.cu[simple], r.cl[simple], r.Su[simple], r.Sl[simple]
+    return SolverForm(
+        H=H,
+        f0=f0,
+        F=F,
+        A=np.ascontiguousarray(r.A[general]).reshape(-1, nz),
+        bu0=_clip_inf(np.concatenate([cu, r.cu[general]])),
+        Su=np.vstack([Su, r.Su[general]]),
+        bl0=_clip_inf(np.concatenate([cl, r.cl[general]])),
+        Sl=np.vstack([Sl, r.Sl[general]]),
+        n_simple=ms,
+        n_bounded=int(simple.size),
+        chk_c=r.chk_c,
+        chk_S=r.chk_S,
+        empty=r.empty,
+    )
+
+
 # ------------------------------------------------------------------------- ParametricQP
 
 
@@ -316,31 +383,25 @@ class ParametricQP:
     def _varying(self, block: np.ndarray) -> bool:
         return bool(np.any(block != 0.0))
 
+    def solver_form(self, simple_bounds: bool | None = None) -> SolverForm:
+        """The two-sided problem this object hands its solver, after the preprocessing.
+
+        ``simple_bounds`` (default: True for DAQP, False for OSQP) folds rows on a single
+        variable into simple bounds on the first ``n_simple`` variables, as DAQP takes them.
+        Theta-only rows are not part of the form (:attr:`SolverForm.chk_c`/``chk_S``
+        hold them); an empty problem (:attr:`SolverForm.empty`) is never solved.
+        Benchmarks use it to drive the raw solvers on exactly the problem we solve.
+        """
+        if simple_bounds is None:
+            simple_bounds = self.solver == "daqp"
+        return _solver_form(self.H, self.f0, self.F, self._rows, self.n_theta, simple_bounds)
+
     def _setup_daqp(self) -> None:
         r = self._rows
-        nz = self.n_z
-        # simple bounds: rows equal to e_j, one per variable j (DAQP: first ms variables)
-        unit = (np.count_nonzero(r.A, axis=1) == 1) & (np.abs(r.A.max(axis=1) - 1.0) == 0.0)
-        var = np.where(unit, np.argmax(r.A, axis=1), -1)
-        first: dict[int, int] = {}
-        for i in np.flatnonzero(unit):
-            first.setdefault(int(var[i]), int(i))
-        simple = np.array(sorted(first.values(), key=lambda i: var[i]), dtype=int)
-        ms = int(var[simple].max()) + 1 if simple.size else 0
-        general = np.setdiff1d(np.arange(r.A.shape[0]), simple)
-        nt = self.n_theta
-        cu = np.full(ms, DAQP_INF)
-        cl = np.full(ms, -DAQP_INF)
-        Su = np.zeros((ms, nt))
-        Sl = np.zeros((ms, nt))
-        j = var[simple]
-        cu[j], cl[j], Su[j], Sl[j] = r.cu[simple], r.cl[simple], r.Su[simple], r.Sl[simple]
-        cu = _clip_inf(np.concatenate([cu, r.cu[general]]))
-        cl = _clip_inf(np.concatenate([cl, r.cl[general]]))
-        Su = np.vstack([Su, r.Su[general]])
-        Sl = np.vstack([Sl, r.Sl[general]])
-        self._A_daqp = np.ascontiguousarray(r.A[general]).reshape(-1, nz)
-        self._ms = int(simple.size)
+        form = _solver_form(self.H, self.f0, self.F, r, self.n_theta, True)
+        self._A_daqp = form.A
+        self._ms = form.n_bounded
+        Su, cu, Sl, cl = form.Su, form.bu0, form.Sl, form.bl0
         self._layout(Su, cu, Sl, cl)
         self._sense0 = np.zeros(cu.size, dtype=np.intc)
         if r.empty:  # never reaches the solver (see solve_fast)
