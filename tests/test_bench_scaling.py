@@ -96,6 +96,7 @@ def test_step_curve_has_the_warm_daqp_baseline():
     if bs._baselines_module() is not None:
         assert c["series"]["daqp_warm (raw DAQP, warm)"]["points"][0]["median"] > 0
         assert c["ratio_vs_daqp_warm"][0] > 0
+        assert c["infeasible_steps"] == [0]  # x0 inside the N = 5 feasible region
 
 
 def test_campaign_curve_one_worker(tmp_path):

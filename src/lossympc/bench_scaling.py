@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import statistics
 import tempfile
@@ -96,7 +97,10 @@ def _quadrotor_tube(N: int):
     Q, R = 10 * np.eye(6), 0.001 * np.eye(3)
     K, _ = dlqr(A, B, Q, R)
     W = LinearSum([(B, Zonotope.from_box([-0.5] * 3, [0.5] * 3))])
-    x0 = np.array([2.0, 0.0, -1.5, 0.0, 0.2, 0.0])
+    # a quarter of `lossympc bench`'s start: inside the feasible region for every N here
+    # (its x0 makes N = 5 and N = 10 infeasible at most steps, timing DAQP's infeasibility
+    # detection instead of a solve)
+    x0 = np.array([0.5, 0.0, -0.375, 0.0, 0.05, 0.0])
     design = design_tube(A, B, W, X, U, Q, R, N, K=K, x0=x0)
     return make_controller(design, SimpleNamespace(Q=Q, R=R)), A, B, x0
 
@@ -112,9 +116,12 @@ def _baselines_module():
 
 def step_vs_N(reps: int, steps: int, horizons: Sequence[int] = HORIZONS,
               log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Curve (a): per-step microseconds of ours and of warm raw DAQP against N."""
+    """Curve (a): per-step microseconds of ours and of warm raw DAQP against N.
+
+    ``infeasible_steps`` counts the steps whose QP was infeasible (the controller sent
+    nothing): those time DAQP's infeasibility detection, so a fair curve has none."""
     bb = _baselines_module()
-    ours, daqp, ratio, qp_sizes = [], [], [], []
+    ours, daqp, ratio, qp_sizes, infeasible = [], [], [], [], []
     for N in horizons:
         ctrl, A, B, x0 = _quadrotor_tube(N)
         w = (B @ np.random.default_rng(N).uniform(-0.5, 0.5, (3, steps))).T
@@ -125,6 +132,8 @@ def step_vs_N(reps: int, steps: int, horizons: Sequence[int] = HORIZONS,
             ratio.append(None)
         else:
             ep = bb.closed_loop_episode(ctrl, A, B, x0, w)
+            _, u0 = bb.replay(ctrl, ep)
+            infeasible.append(int(np.isnan(u0).any(axis=1).sum()))
             res = bb.bench_step(ctrl, ep, reps=reps, baselines=("daqp_warm",))
             ours.append(_from_bench(res["contenders"]["ours"]))
             daqp.append(_from_bench(res["contenders"]["daqp_warm"]))
@@ -142,7 +151,8 @@ def step_vs_N(reps: int, steps: int, horizons: Sequence[int] = HORIZONS,
     return {"title": "Controller step vs horizon N (6-state quadrotor, tube MPC)",
             "x_name": "N", "x_label": "horizon N", "y_label": "step time (µs)", "unit": "us",
             "x": list(horizons), "series": series, "ratio_vs_daqp_warm": ratio,
-            "qp_variables": qp_sizes, "steps_per_rep": steps, "note": note}
+            "qp_variables": qp_sizes, "infeasible_steps": infeasible if bb else None,
+            "steps_per_rep": steps, "note": note}
 
 
 def _from_bench(st: dict[str, Any]) -> dict[str, float | int]:
@@ -344,6 +354,8 @@ def run_scaling(out_dir: str | os.PathLike, *, quick: bool = False,
     """Measure the curves (all of :data:`CURVES` by default), write DIR/scaling.json,
     DIR/scaling.csv and DIR/scaling_<curve>.png; return the JSON-able result.
 
+    ``curves``: a subset to (re-)measure; the other curves of an existing DIR/scaling.json
+    are kept (each curve records its own date, load average and mode).
     ``quick`` (about a minute on an idle 2-core machine): fewer repetitions, 100 steps per
     step-time repetition and 1000 campaign episodes; the full run uses 7 repetitions
     (3 for the campaign), 300 steps and 4000 episodes.
@@ -362,8 +374,27 @@ def run_scaling(out_dir: str | os.PathLike, *, quick: bool = False,
         "campaign_vs_workers": lambda: campaign_vs_workers(
             2 if quick else 3, 1000 if quick else 4000, log=log),
     }
-    results = {n: runners[n]() for n in names}
+    results: dict[str, dict[str, Any]] = {}
+    if curves is not None and (out / "scaling.json").is_file():
+        # re-measure some curves only: keep the others (each carries its own date and load)
+        old = json.loads((out / "scaling.json").read_text())
+        if old.get("format") == FORMAT:
+            results = {k: {"created": old.get("created"), "quick": old.get("quick"),
+                           "load_average_1min": old.get("load_average_1min"), **v}
+                       for k, v in old["curves"].items() if k in CURVES}
+    for n in names:
+        t1 = time.perf_counter()
+        c = runners[n]()
+        c |= {"created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+              "load_average_1min": _load(), "seconds": time.perf_counter() - t1,
+              "quick": quick}
+        results[n] = c
+    results = {k: results[k] for k in CURVES if k in results}
     return write_scaling(out, results, quick=quick, seconds=time.perf_counter() - t0)
+
+
+def _load() -> float | None:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else None
 
 
 def write_scaling(out_dir: str | os.PathLike, results: dict[str, dict[str, Any]], *,
@@ -381,7 +412,7 @@ def write_scaling(out_dir: str | os.PathLike, results: dict[str, dict[str, Any]]
         figures[n] = f"scaling_{n}.png"
     doc = {"format": FORMAT, "lossympc": __version__, "quick": quick,
            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-           "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+           "load_average_1min": _load(),
            "cpus": os.cpu_count(), "seconds": seconds,
            "slope_fit": "np.polyfit(log x, log median, 1)[0]",
            "curves": results, "figures": figures}

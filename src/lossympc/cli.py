@@ -637,6 +637,10 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scaling", action="store_true",
                    help="scaling curves instead (--out is then a folder): step vs N, sets vs"
                         " T, mRPI vs n, campaign vs workers, as JSON, CSV and PNG")
+    p.add_argument("--curve", action="append", metavar="NAME",
+                   help="with --scaling: (re-)measure only this curve (repeatable; the others"
+                        " of DIR/scaling.json are kept): step_vs_N, sets_vs_T, mrpi_vs_n,"
+                        " campaign_vs_workers")
     p.set_defaults(func=_cmd_bench)
 
 
@@ -664,9 +668,13 @@ def _cmd_bench_scaling(args: argparse.Namespace) -> int:
     out: Path = args.out
     check_output_dir(out, "--out", follow_symlink=args.force)
     new_parents = folders_to_create(out.parent, "--out", follow_symlink=args.force)
-    from lossympc.bench_scaling import run_scaling
+    from lossympc.bench_scaling import CURVES, run_scaling
 
-    doc = run_scaling(out, quick=args.quick)
+    bad = [c for c in args.curve or [] if c not in CURVES]
+    if bad:
+        raise LossyMPCError(f"--curve {bad[0]}: unknown; choose from {', '.join(CURVES)}")
+
+    doc = run_scaling(out, quick=args.quick, curves=args.curve)
     _say_created(new_parents)
     for name, c in doc["curves"].items():
         slopes = ", ".join(f"{k} {v['slope']:.2f}" for k, v in c["series"].items()

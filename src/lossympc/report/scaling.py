@@ -61,6 +61,8 @@ def slope_rows(doc: dict[str, Any]) -> list[dict[str, Any]]:
                 "x": f"{c['x_name']} = " + ", ".join(f"{x:g}" for x in c["x"]),
                 "median": f"{med} ({c['unit']})",
                 "log-log slope": "–" if s["slope"] is None else round(s["slope"], 2),
+                "measured (1-min load)": f"{c.get('created', doc.get('created', '?'))}"
+                                         f" ({_num(c.get('load_average_1min'))})",
             })
     return rows
 
