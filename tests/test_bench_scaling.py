@@ -118,3 +118,22 @@ def test_cli_scaling_out_is_a_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "--out" in err
     assert "Traceback" not in err and f.read_text() == "{}"
+
+
+def test_one_curve_remeasured_keeps_the_others(tmp_path, monkeypatch):
+    old = _synthetic()["fake"]
+    bs.write_scaling(tmp_path, {"mrpi_vs_n": old}, quick=False, seconds=1.0)
+    new = dict(old, title="new sets curve")
+    monkeypatch.setattr(bs, "sets_vs_T", lambda reps, log=print: dict(new))
+    doc = bs.run_scaling(tmp_path, quick=True, curves=["sets_vs_T"], log=lambda s: None)
+    assert list(doc["curves"]) == ["sets_vs_T", "mrpi_vs_n"]  # CURVES order
+    assert doc["curves"]["mrpi_vs_n"]["title"] == "fake curve"
+    assert doc["curves"]["mrpi_vs_n"]["quick"] is False  # provenance of the kept curve
+    assert doc["curves"]["sets_vs_T"]["quick"] is True and "created" in doc["curves"]["sets_vs_T"]
+    assert set(doc["figures"]) == {"sets_vs_T", "mrpi_vs_n"}
+
+
+def test_cli_unknown_curve(tmp_path, capsys):
+    code = main(["bench", "--scaling", "--curve", "nope", "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--curve nope" in err and not (tmp_path / "s").exists()
