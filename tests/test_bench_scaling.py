@@ -137,3 +137,25 @@ def test_cli_unknown_curve(tmp_path, capsys):
     code = main(["bench", "--scaling", "--curve", "nope", "--out", str(tmp_path / "s")])
     err = capsys.readouterr().err
     assert code == 2 and "--curve nope" in err and not (tmp_path / "s").exists()
+
+
+def test_report_without_measurements_says_how(tmp_path, monkeypatch):
+    import lossympc.report.scaling as rs
+
+    monkeypatch.setattr(rs, "_REPO_FIGURES", tmp_path / "none")
+    rep = Report("t")
+    assert add_scaling_section(rep, tmp_path) == {"source": None, "curves": []}
+    assert "lossympc bench --scaling --out DIR/scaling" in rep.render()
+
+
+def test_committed_figures_are_a_valid_scaling_file():
+    """benchmarks/figures/scaling.json (shown in the README and the report) loads, has the
+    four curves, their plots, and slopes that match its own medians."""
+    root = Path(bs.__file__).resolve().parents[2] / "benchmarks" / "figures"
+    doc = load_scaling(root / "scaling.json")
+    assert list(doc["curves"]) == list(bs.CURVES)
+    for name, c in doc["curves"].items():
+        assert (root / doc["figures"][name]).is_file()
+        for s in c["series"].values():
+            med = [p["median"] for p in s["points"]]
+            assert s["slope"] == pytest.approx(bs.loglog_slope(c["x"], med), abs=1e-12)
