@@ -308,6 +308,9 @@ import lossympc.sets.lp as lp
 def linprog(*args, **kwargs):
     {fail}
 lp.linprog = linprog
+import lossympc.sets.invariant as inv  # take the LP path for X_f (the 2-D one needs no LP)
+inv._planar = lambda: types.SimpleNamespace(mrpi_planar=lambda *a: None,
+                                            mpi_planar=lambda *a: None)
 from lossympc.cli import main
 raise SystemExit(main(sys.argv[1:]))
 """
@@ -329,6 +332,14 @@ def test_lp_failure_is_one_line_and_exit_2(capsys, monkeypatch, tmp_path):
                                      x=None, fun=None, success=False)  # fmt: skip
 
     monkeypatch.setattr(lp, "linprog", numerical_trouble)
+    # thesis-ch2 with fixed gains needs no LP on the exact 2-D path (sets/planar.py): take
+    # the general path for X_f so that an LP runs and fails
+    from types import SimpleNamespace
+
+    from lossympc.sets import invariant
+
+    monkeypatch.setattr(invariant, "_planar", lambda: SimpleNamespace(
+        mrpi_planar=lambda *a: None, mpi_planar=lambda *a: None))
     seen: list[BaseException] = []
     one_line = __import__("lossympc.cli", fromlist=["_one_line"])._one_line
     monkeypatch.setattr("lossympc.cli._one_line", lambda exc: seen.append(exc) or one_line(exc))
