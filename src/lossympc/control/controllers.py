@@ -42,6 +42,7 @@ Group B loss, ``none`` before the first packet) it is the current solution ``x̄
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -112,6 +113,16 @@ class MPCController:
         self.output_feedback = observer is not None
         self.observer = observer
         self.feedback = bool(feedback)
+        tube_mode = initial == "tube"
+        # The step's outputs besides the plan, rows [u0 | xbar_N | xbar_0], are an affine
+        # map of the minimizer z and of x̂: W z + V x̂ (xbar = Ez z + Et x̂, (2.23)).
+        I = np.eye(n)
+        Et0 = np.zeros((n, n)) if tube_mode else I
+        EtN = np.zeros((n, n)) if tube_mode else np.linalg.matrix_power(A, N)
+        Vu = K @ (I - Et0) if self.feedback else np.zeros((m, n))
+        V = np.vstack([Vu, EtN, Et0])
+        rows = np.flatnonzero(np.any(V != 0.0, axis=1))
+        lo, hi = (int(rows[0]), int(rows[-1]) + 1) if rows.size else (0, 0)
         self.mpc = LinearMPC(
             A,
             B,
@@ -123,26 +134,56 @@ class MPCController:
             design.U_bar,
             design.X_f,
             initial=initial,  # type: ignore[arg-type]
-            S=tube if initial == "tube" else None,
+            S=tube if tube_mode else None,
             solver=solver,  # type: ignore[arg-type]
+            aux=V[lo:hi] if hi > lo else None,  # V x̂ comes out of the QP's own product
         )
-        # online state, preallocated
-        self._xhat = np.zeros(n)
-        self._y: np.ndarray | None = None
+        mpc = self.mpc
+        nz = mpc.qp.n_z
+        nx0 = n if tube_mode else 0
+        Ez = mpc.Ez
+        Eu0 = np.zeros((m, nz))
+        Eu0[:, nx0 : nx0 + m] = np.eye(m)
+        Wu = Eu0 - K @ Ez[:n] if self.feedback else Eu0
+        W = np.vstack([Wu, Ez[N * n :], Ez[:n]])
+        # small problems: the plan ubar = z[nx0:] comes out of the same product (one call
+        # instead of a copy and a call); large ones copy it (fewer flops)
+        self._fold = N * m * nz <= 2000
+        if self._fold:
+            Sel = np.zeros((N * m, nz))
+            Sel[:, nx0:] = np.eye(N * m)
+            W = np.vstack([Sel, W])
+        self._W = np.ascontiguousarray(W)
+        self._aux = mpc.aux_value
+        self._has_aux = hi > lo
+        self._nx0 = nx0
+        self._solve = mpc.qp.solve_fast
+        # plan rows x̄_{j+p|j} = Ez_p z + Et_p x̂_j, evaluated only on steps that need one
+        self._Ez_rows = [np.ascontiguousarray(Ez[i * n : (i + 1) * n]) for i in range(N + 1)]
+        self._Et_rows = (
+            None
+            if tube_mode
+            else [np.ascontiguousarray(mpc.Et[i * n : (i + 1) * n]) for i in range(N + 1)]
+        )
+        self._cand = _Slot(N, n, m, lo, hi)  # the current solution
+        self._plan = _Slot(N, n, m, lo, hi)  # the active plan (last acknowledged "new")
+        # estimate: v = [x̂ | u | y] (two, alternating), x̂+ = [A1 B -L] v or [A B] v[:n+m]
+        ny = 0 if observer is None else observer.C.shape[0]
+        if observer is None:
+            self._M_recv = None
+            self._M_lost = np.ascontiguousarray(np.hstack([A, B]))
+        else:
+            self._M_recv, self._M_lost = observer.stacked()
+        self._v = [_Estimate(n, m, ny), _Estimate(n, m, ny)]
+        self._vi = 0
+        self._est = self._v[0]
+        self._xhat = self._est.x
+        self._pending = False  # state feedback: x̂ = A x̂ + B u not yet formed (lazy)
         self._y_ok = False
-        self._u0 = np.zeros(m)
-        self._du = np.zeros(m)
-        self._dx = np.zeros(n)
-        self._cand_u = np.zeros((N, m))
-        self._cand_x = np.full((N + 1, n), np.nan)
-        self._plan_x = np.full((N + 1, n), np.nan)
-        self._xbar_N = np.zeros(n)
-        self._xbar = np.full(n, np.nan)
-        self._xbar_next = np.zeros(n)
+        self._xa, self._xb = np.full(n, np.nan), np.full(n, np.nan)
+        self._xbar = self._xa
         self._cand_ok = False
         self._p = -1
-        # ControlPacket keeps references to float arrays: one packet, refilled each step
-        self._packet = ControlPacket(self._u0, self._cand_u, self._xbar_N)
         self.feasible = False
         self.status = ""
         self.solve_time = 0.0
@@ -160,11 +201,13 @@ class MPCController:
             raise ControllerError(f"x̂0 must have shape ({self.n},); got {xhat0.shape}")
         np.copyto(self._xhat, xhat0)
         self.mpc.qp.reset()
+        self._pending = False
         self._cand_ok = False
         self._y_ok = False
         self._p = -1
-        self._xbar.fill(np.nan)
-        self._plan_x.fill(np.nan)
+        self._xa.fill(np.nan)
+        self._xbar = self._xa
+        self._plan.z = None
         self.feasible = False
         self.status = ""
         self.solve_time = 0.0
@@ -173,7 +216,12 @@ class MPCController:
     # ----------------------------------------------------------------- online
     @property
     def xhat(self) -> np.ndarray:
-        """The estimate ``x̂_k`` the current step uses (a view; copy it to keep it)."""
+        """The estimate ``x̂_k`` the current step uses (a view; copy it to keep it).
+
+        After :meth:`applied` it is ``x̂_{k+1}``.
+        """
+        if self._pending:
+            self._predict()
         return self._xhat
 
     @property
@@ -181,37 +229,66 @@ class MPCController:
         """Nominal state of the active plan at the step last acknowledged (a view)."""
         return self._xbar
 
+    def _swap_estimate(self) -> _Estimate:
+        self._vi ^= 1
+        nxt = self._v[self._vi]
+        self._est = nxt
+        self._xhat = nxt.x
+        return nxt
+
+    def _predict(self) -> None:
+        """State feedback, no new state: x̂ = A x̂ + B u (2.6b with C = I)."""
+        cur = self._est
+        self._M_lost.dot(cur.xu, out=self._v[self._vi ^ 1].x)
+        self._swap_estimate()
+        self._pending = False
+
     def step(self, y: np.ndarray | None) -> ControlPacket | None:
         """Solve the OCP for step ``k``; ``y`` is the received S-C packet or None (lost).
 
-        Returns the C-A packet (the same object every step, refilled), or None when the
-        OCP is infeasible or the solver failed.
+        Returns the C-A packet, or None when the OCP is infeasible or the solver failed.
+        The packet's arrays belong to the controller: they hold this solution until the
+        step after the actuator acknowledged a newer one (copy them to keep them).
         """
-        xhat = self._xhat
-        if self.output_feedback:
-            self._y_ok = y is not None
-            if y is not None:
-                self._y = np.asarray(y, dtype=float)
+        if self.output_feedback:  # y enters at the next update of the estimate
+            if y is None:
+                self._y_ok = False
+            else:
+                np.copyto(self._est.y, y)
+                self._y_ok = True
         elif y is not None:  # state feedback: the packet is the state
-            np.copyto(xhat, y)
-        sol = self.mpc.solve(xhat)
-        self.feasible = sol.feasible
-        self.status = sol.status
-        self.solve_time = sol.solve_time
-        self.iterations = sol.iterations
-        if not sol.feasible:
-            self._cand_ok = False
+            np.copyto(self._xhat, y)
+            self._pending = False
+        elif self._pending:
+            self._predict()
+        t0 = _perf()
+        z, status, iters, _ = self._solve(self._xhat)
+        self.solve_time = _perf() - t0
+        self.status = status
+        self.iterations = iters
+        if z is None:
+            self.feasible = self._cand_ok = False
             return None
-        self._cand_ok = True
-        np.copyto(self._cand_u, sol.ubar)
-        np.copyto(self._cand_x, sol.xbar)
-        np.copyto(self._xbar_N, sol.xbar[self.N])
-        np.copyto(self._u0, sol.ubar[0])
-        if self.feedback:
-            np.subtract(xhat, sol.xbar[0], out=self._dx)
-            np.dot(self.K, self._dx, out=self._du)
-            self._u0 += self._du
-        return self._packet
+        self.feasible = self._cand_ok = True
+        c = self._cand
+        c.z = z
+        if self._fold:
+            self._W.dot(z, out=c.post)
+        else:
+            np.copyto(c.ubar, z[self._nx0 :])
+            self._W.dot(z, out=c.rest)
+        if self._has_aux:
+            c.aux_dst += self._aux
+        return c.packet
+
+    def _plan_row(self, p: int) -> None:
+        """``x̄`` := the active plan's predicted state ``p`` steps after it was made."""
+        out = self._xb if self._xbar is self._xa else self._xa
+        plan = self._plan
+        self._Ez_rows[p].dot(plan.z, out=out)
+        if self._Et_rows is not None:
+            out += self._Et_rows[p] @ plan.theta
+        self._xbar = out
 
     def applied(self, u: np.ndarray, source: Source | str) -> None:
         """Acknowledgement of the C-A link: the actuator applied ``u`` from ``source``.
@@ -219,33 +296,91 @@ class MPCController:
         Updates :attr:`xbar` (the active plan's ``x̄_k``) and advances the estimate to
         ``x̂_{k+1}`` with the applied input ((2.6), or the prediction for state feedback).
         """
-        if source == Source.NEW:
-            self._cand_x, self._plan_x = self._plan_x, self._cand_x
+        kind = _KIND.get(source)
+        if kind is None:
+            raise ControllerError(
+                f"source must be one of {', '.join(s.value for s in Source)}; got {source!r}"
+            )
+        if kind == 0:  # new: the candidate becomes the active plan
+            c = self._cand
+            self._cand, self._plan = self._plan, c
+            if self._Et_rows is not None:
+                np.copyto(c.theta, self._xhat)
             self._p = 0
-            np.copyto(self._xbar, self._plan_x[0])
-        elif source == Source.BUFFER:
+            self._xbar = c.x0
+        elif kind == 1:  # buffer
             self._p += 1
-            np.copyto(self._xbar, self._plan_x[self._p])
-        elif source == Source.TERMINAL:
+            self._plan_row(self._p)
+        elif kind == 2:  # terminal law
             self._p += 1
             if self._p <= self.N:
-                np.copyto(self._xbar, self._plan_x[self._p])
+                self._plan_row(self._p)
             else:
-                np.dot(self.Phi_K, self._xbar, out=self._xbar_next)
-                self._xbar, self._xbar_next = self._xbar_next, self._xbar
+                out = self._xb if self._xbar is self._xa else self._xa
+                self.Phi_K.dot(self._xbar, out=out)
+                self._xbar = out
         else:  # zero input on a loss (Group B) or no packet yet: no plan is applied
-            if source == Source.ZERO:
+            if kind == 3:
                 self._p += 1
+            out = self._xb if self._xbar is self._xa else self._xa
             if self._cand_ok:
-                np.copyto(self._xbar, self._cand_x[0])
+                np.copyto(out, self._cand.x0)
             else:
-                self._xbar.fill(np.nan)
-        u = np.asarray(u, dtype=float)
-        if self.observer is not None:
-            nxt = self.observer.step_unchecked(self._xhat, u, self._y if self._y_ok else None)
+                out.fill(np.nan)
+            self._xbar = out
+        est = self._est
+        np.copyto(est.u, u)
+        if self._M_recv is None:
+            self._pending = True
+        elif self._y_ok:
+            self._M_recv.dot(est.full, out=self._v[self._vi ^ 1].x)
+            self._swap_estimate()
         else:
-            nxt = self.A @ self._xhat + self.B @ u
-        np.copyto(self._xhat, nxt)
+            self._M_lost.dot(est.xu, out=self._v[self._vi ^ 1].x)
+            self._swap_estimate()
+
+
+_perf = time.perf_counter
+
+#: ``applied``'s branch per source (plain strings work too: Source is a StrEnum).
+_KIND = {Source.NEW: 0, Source.BUFFER: 1, Source.TERMINAL: 2, Source.ZERO: 3, Source.NONE: 4}
+
+
+class _Slot:
+    """Storage of one solution: ``post = [ubar (N m) | u0 (m) | xbar_N (n) | xbar_0 (n)]``,
+    the minimizer ``z`` it came from, and (fixed mode) its parameter ``theta``; the
+    packet's arrays are views of ``post``."""
+
+    __slots__ = ("post", "ubar", "rest", "aux_dst", "x0", "packet", "z", "theta")
+
+    def __init__(self, N: int, n: int, m: int, lo: int, hi: int) -> None:
+        k = N * m
+        self.post = np.zeros(k + m + 2 * n)
+        self.ubar = self.post[:k]
+        self.rest = self.post[k:]
+        self.aux_dst = self.rest[lo:hi]
+        self.x0 = self.post[k + m + n :]
+        self.packet = ControlPacket(
+            self.post[k : k + m],
+            self.post[:k].reshape(N, m),
+            self.post[k + m : k + m + n],
+            data=self.post[: k + m + n],
+        )
+        self.z: np.ndarray | None = None
+        self.theta = np.zeros(n)
+
+
+class _Estimate:
+    """``full = [x̂ (n) | u (m) | y (ny)]`` with views ``x``, ``u``, ``y``, ``xu``."""
+
+    __slots__ = ("full", "x", "u", "y", "xu")
+
+    def __init__(self, n: int, m: int, ny: int) -> None:
+        self.full = np.zeros(n + m + ny)
+        self.x = self.full[:n]
+        self.u = self.full[n : n + m]
+        self.y = self.full[n + m :]
+        self.xu = self.full[: n + m]
 
 
 class NominalController(MPCController):

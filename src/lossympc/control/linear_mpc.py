@@ -153,6 +153,12 @@ class LinearMPC:
         for ``"tube"``. (3.23b) writes ``xbar_0 in x + Z``; the two agree for symmetric sets.
     X_first : constraint on ``xbar_0``: ``"X"`` (default), None, or a polytope.
     solver, eps, warm_start, options : passed to :class:`ParametricQP`.
+    aux : optional ``(na, n)`` matrix evaluated on ``x`` in the QP's own product at every
+        solve; :attr:`aux_value` then holds ``aux @ x`` (a view, overwritten by the next
+        solve). Controllers use it for the state terms of their first input.
+
+    Attributes ``Ez`` ``((N+1) n, nz)`` and ``Et`` ``((N+1) n, n)`` give the stacked
+    prediction ``xbar = Ez z + Et x`` of a minimizer ``z``.
     """
 
     def __init__(
@@ -174,6 +180,7 @@ class LinearMPC:
         eps: float = 1e-6,
         warm_start: bool = True,
         options: dict[str, Any] | None = None,
+        aux: np.ndarray | None = None,
     ) -> None:
         A = np.atleast_2d(np.asarray(A, dtype=float))
         n = A.shape[0]
@@ -274,15 +281,26 @@ class LinearMPC:
 
         # xbar = Ez z + Et x; the free response Et x = Phi x comes out of the QP's own
         # product (aux) in "fixed" mode, and is zero in "tube" mode
+        if aux is not None:
+            aux = np.atleast_2d(np.asarray(aux, dtype=float))
+            if aux.ndim != 2 or aux.shape[1] != n:
+                raise ControlError(f"aux has shape {aux.shape}; it must have {n} columns")
+        own = np.zeros((0, n)) if tube else Phi
+        extra = np.zeros((0, n)) if aux is None else aux
         self.qp = ParametricQP(
             Hqp, np.zeros(nz), F, Gm, gm, Sq,
             solver=solver, eps=eps, warm_start=warm_start, options=options,
-            aux=None if tube else Phi,
+            aux=np.vstack([own, extra]) if own.size or extra.size else None,
         )  # fmt: skip
         self._nx0 = nx0
         self._xshape = (n,)
         self._Ez = np.ascontiguousarray(Ez)
-        self._free = None if tube else self.qp.aux_value
+        self.Ez, self.Et = self._Ez, np.ascontiguousarray(Et)
+        for M in (self.Ez, self.Et):
+            M.setflags(write=False)
+        no = own.shape[0]
+        self._free = None if tube else self.qp.aux_value[:no]
+        self.aux_value = self.qp.aux_value[no:] if aux is not None else np.zeros(0)
         self._ushape = (N, m)
         self._xbshape = (N + 1, n)
         self._nan_u = np.full((N, m), np.nan)
@@ -303,7 +321,7 @@ class LinearMPC:
             return _solution(
                 False, status, self._nan_u, self._nan_x, time.perf_counter() - t0, iters
             )
-        xbar = np.dot(self._Ez, z)
+        xbar = self._Ez.dot(z)
         if self._free is not None:
             xbar += self._free
         xbar = xbar.reshape(self._xbshape)

@@ -257,6 +257,10 @@ def _solver_form(
         simple = np.zeros(0, dtype=int)
     ms = int(var[simple].max()) + 1 if simple.size else 0
     general = np.setdiff1d(np.arange(r.A.shape[0]), simple)
+    # rows whose bounds depend on theta first: the online product then fills one
+    # contiguous run per side (see ParametricQP._layout)
+    dep = np.any(r.Su[general] != 0.0, axis=1) | np.any(r.Sl[general] != 0.0, axis=1)
+    general = np.concatenate([general[dep], general[~dep]])
     cu = np.full(ms, DAQP_INF)
     cl = np.full(ms, -DAQP_INF)
     Su = np.zeros((ms, nt))
@@ -351,6 +355,9 @@ class ParametricQP:
         self._rows = _structure(G, g0, S)
         self._options = dict(options or {})
         self._cold = True
+        self._empty = self._rows.empty
+        self._is_daqp = solver == "daqp"
+        self._no_warm = not self.warm_start
         if solver == "daqp":
             self._setup_daqp()
         else:
@@ -359,22 +366,36 @@ class ParametricQP:
     # ---------------------------------------------------------------------------- setup
 
     def _layout(self, Mu: np.ndarray, cu: np.ndarray, Ml: np.ndarray, cl: np.ndarray) -> None:
-        """One buffer ``[f | upper | lower | checks | aux | sum(theta)] = c + M theta``.
+        """The solver's vectors ``[f | upper | lower] = c + M theta`` and the online product.
 
-        The views ``_f, _u, _l`` are handed to the solver once; the last entry is a cheap
-        finiteness probe for theta (NaN/inf propagates into the sum).
+        The views ``_f, _u, _l`` of ``_vec`` are handed to the solver once. Online only the
+        entries that depend on theta are computed: one product ``_t = _ct + _Mt theta``
+        over those rows, the theta-only checks, ``aux`` and a finiteness probe for theta
+        (the sum of its entries: NaN/inf propagates), then one copy per contiguous run of
+        varying entries into ``_vec``.
         """
         r = self._rows
         nz, nt = self.n_z, self.n_theta
-        mu, ml, mk, na = cu.size, cl.size, r.chk_c.size, self._aux.shape[0]
-        M = np.vstack([self.F, Mu, Ml, r.chk_S, self._aux, np.ones((1, nt))])
-        self._M = np.ascontiguousarray(M.reshape(-1, nt))
-        self._c = np.concatenate([self.f0, cu, cl, r.chk_c, np.zeros(na + 1)])
-        self._buf = self._c.copy()
-        o = np.cumsum([0, nz, mu, ml, mk, na])
-        self._f, self._u, self._l, self._chk, self.aux_value = (
-            self._buf[o[i] : o[i + 1]] for i in range(5)
-        )
+        mu, mk, na = cu.size, r.chk_c.size, self._aux.shape[0]
+        Ms = np.vstack([self.F, Mu, Ml]).reshape(-1, nt)
+        cs = np.concatenate([self.f0, cu, cl])
+        self._vec = cs.copy()
+        self._f, self._u, self._l = self._vec[:nz], self._vec[nz : nz + mu], self._vec[nz + mu :]
+        dep = np.flatnonzero(np.any(Ms != 0.0, axis=1))
+        Mt = np.vstack([Ms[dep], r.chk_S, self._aux, np.ones((1, nt))]).reshape(-1, nt)
+        self._Mt = np.ascontiguousarray(Mt)
+        self._ct = np.concatenate([cs[dep], r.chk_c, np.zeros(na + 1)])
+        self._t = self._ct.copy()
+        nd = dep.size
+        self._chk = self._t[nd : nd + mk]
+        self.aux_value = self._t[nd + mk : nd + mk + na]
+        runs: list[tuple[np.ndarray, np.ndarray]] = []
+        start = 0
+        for i in range(1, nd + 1):  # contiguous runs of dep -> (destination, source)
+            if i == nd or dep[i] != dep[i - 1] + 1:
+                runs.append((self._vec[dep[start] : dep[i - 1] + 1], self._t[start:i]))
+                start = i
+        self._runs = tuple(runs)
         self._has_chk = mk > 0
         chk = self._chk  # a Python min is cheaper than a NumPy reduction for a few entries
         self._chk_min = (lambda: min(chk.tolist())) if mk <= 32 else chk.min
@@ -482,22 +503,25 @@ class ParametricQP:
         For callers on a hot path that already pass ``theta`` as a float array of shape
         ``(n_theta,)``; raises ValueError only for a non-finite theta.
         """
-        buf = self._buf
-        np.dot(self._M, theta, out=buf)
-        buf += self._c
-        if not math.isfinite(buf[-1]):
+        t = self._t
+        self._Mt.dot(theta, out=t)
+        t += self._ct
+        if not math.isfinite(t[-1]):
             raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
-        if self._rows.empty:
+        for dst, src in self._runs:
+            np.copyto(dst, src)
+        if self._empty:
             return None, _STATUS_EMPTY, 0, math.nan
         if self._has_chk and self._chk_min() < -self.eps:
             return None, _STATUS_THETA, 0, math.nan
-        if self.solver == "daqp":
+        if self._is_daqp:
             model = self._model
             model.update(**(self._upd_cold if self._cold else self._upd))
             z, fval, flag, info = model.solve()
-            self._cold = flag != 1 or not self.warm_start
             if flag == 1:
+                self._cold = self._no_warm
                 return z, "optimal", info["iterations"], fval
+            self._cold = True
             status = DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
             return None, status, info["iterations"], math.nan
         solver = self._osqp

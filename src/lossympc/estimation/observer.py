@@ -89,6 +89,16 @@ class IntermittentObserver:
         """Output dimension."""
         return self.C.shape[0]
 
+    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        """``([A1, B, -L], [A, B])``: (2.6a) and (2.6b) as one product each, on
+        ``[x̂; u; y]`` and ``[x̂; u]`` (C-contiguous, read-only; for the closed-loop hot
+        path)."""
+        recv = np.ascontiguousarray(np.hstack([self.A1, self.B, -self.L]))
+        lost = np.ascontiguousarray(np.hstack([self.A, self.B]))
+        recv.setflags(write=False)
+        lost.setflags(write=False)
+        return recv, lost
+
     def step_unchecked(
         self, xhat: np.ndarray, u: np.ndarray, y: np.ndarray | None
     ) -> np.ndarray:

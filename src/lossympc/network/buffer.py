@@ -53,22 +53,45 @@ def _matrix(value: Any, name: str) -> np.ndarray:
     return a
 
 
+def _check_views(data: Any, ubar: np.ndarray, u0: np.ndarray, xbar_N: np.ndarray) -> None:
+    ok = isinstance(data, np.ndarray) and data.dtype == np.float64 and data.ndim == 1
+    ok = ok and data.flags.c_contiguous and data.size == ubar.size + u0.size + xbar_N.size
+    if ok:
+        base, step = data.ctypes.data, data.itemsize
+        for arr, off in ((ubar, 0), (u0, ubar.size), (xbar_N, ubar.size + u0.size)):
+            ok = ok and arr.flags.c_contiguous and arr.ctypes.data == base + off * step
+    if not ok:
+        raise ActuatorBufferError(
+            "data must be a 1-D float64 C-contiguous array of which ubar, u0 and xbar_N are "
+            "consecutive views ([ubar.ravel() | u0 | xbar_N]); build the packet with "
+            "data=None otherwise"
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class ControlPacket:
     """What the controller sends at step ``k`` (2.25).
 
     ``u0`` (m,): input to apply at ``k``; ``ubar`` (N, m): ``ubar[i] = ubar_{k+i|k}``;
     ``xbar_N`` (n,): terminal nominal state ``xbar_{k+N|k}``.
+
+    ``data`` (optional, ``(N m + m + n,)``): one C-contiguous array of which ``ubar``,
+    ``u0`` and ``xbar_N`` are consecutive views, in that order (``[ubar.ravel() | u0 |
+    xbar_N]``); the actuator buffer then stores a packet with one copy. A packet with
+    ``data`` is checked for that layout once, when it is made.
     """
 
     u0: np.ndarray
     ubar: np.ndarray
     xbar_N: np.ndarray
+    data: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         u0 = np.asarray(self.u0, dtype=float)
         ubar = np.asarray(self.ubar, dtype=float)
         xbar_N = np.asarray(self.xbar_N, dtype=float)
+        if self.data is not None:
+            _check_views(self.data, ubar, u0, xbar_N)
         if u0.ndim != 1:
             raise ActuatorBufferError(f"u0 must be 1-D (m,); got shape {u0.shape}")
         if ubar.ndim != 2 or ubar.shape[1] != u0.shape[0] or ubar.shape[0] < 1:
@@ -111,11 +134,20 @@ class ActuatorBuffer:
         self.horizon = int(horizon)
         self.on_loss = on_loss
         self.m, self.n = m, n
-        self._plan = np.zeros((self.horizon, m))
-        self._xbar_N = np.zeros(n)
+        N = self.horizon
+        # the last received packet, one array laid out as ControlPacket.data
+        self._store = np.zeros(N * m + m + n)
+        self._plan = self._store[: N * m].reshape(N, m)
+        self._u0 = self._store[N * m : N * m + m]
+        self._xbar_N = self._store[N * m + m :]
+        self._rows = [self._plan[i] for i in range(N)]  # views, to index without a new one
         self._x = np.zeros(n)  # Phi_K^(p-N) xbar_N while p >= N
         self._x_next = np.zeros(n)
-        self._u = np.zeros(m)
+        self._u = np.zeros(m)  # terminal-law input
+        self._zeros = np.zeros(m)
+        self._zeros.setflags(write=False)
+        self._plan_shape, self._n_shape, self._m_shape = (N, m), (n,), (m,)
+        self._zero_on_loss = on_loss == "zero"
         self.reset()
 
     @classmethod
@@ -134,7 +166,7 @@ class ActuatorBuffer:
         """Forget every packet: back to the state before the first step."""
         self._p: int | None = None
         self._source = Source.NONE
-        self._u.fill(0.0)
+        self._cur = self._zeros  # the latest applied input (a view into this buffer)
 
     @property
     def steps_since_packet(self) -> int | None:
@@ -159,7 +191,7 @@ class ActuatorBuffer:
     @property
     def last_input(self) -> np.ndarray:
         """Copy of the latest applied input (zeros before the first step)."""
-        return self._u.copy()
+        return self._cur.copy()
 
     def step(
         self, packet: ControlPacket | None, out: np.ndarray | None = None
@@ -168,41 +200,51 @@ class ActuatorBuffer:
 
         ``u`` is a new array, or ``out`` (shape (m,), float) filled in place.
         """
-        u = self._u
         if packet is not None:
-            if packet.ubar.shape != self._plan.shape or packet.xbar_N.shape != (self.n,):
-                raise ActuatorBufferError(
-                    f"packet must carry ubar {self._plan.shape} and xbar_N ({self.n},) for "
-                    f"horizon {self.horizon} and K {self.K.shape}; got ubar "
-                    f"{packet.ubar.shape}, xbar_N {packet.xbar_N.shape}"
-                )
-            np.copyto(self._plan, packet.ubar)
-            np.copyto(self._xbar_N, packet.xbar_N)
-            np.copyto(u, packet.u0)
+            data = packet.data
+            if (
+                data is not None
+                and data.size == self._store.size
+                and packet.ubar.shape == self._plan_shape
+            ):
+                np.copyto(self._store, data)  # layout checked when the packet was made
+            else:
+                if packet.ubar.shape != self._plan_shape or packet.xbar_N.shape != self._n_shape:
+                    raise ActuatorBufferError(
+                        f"packet must carry ubar {self._plan.shape} and xbar_N ({self.n},) for "
+                        f"horizon {self.horizon} and K {self.K.shape}; got ubar "
+                        f"{packet.ubar.shape}, xbar_N {packet.xbar_N.shape}"
+                    )
+                np.copyto(self._plan, packet.ubar)
+                np.copyto(self._xbar_N, packet.xbar_N)
+                np.copyto(self._u0, packet.u0)
             self._p = 0
-            self._source = Source.NEW
+            self._source = src = Source.NEW
+            cur = self._u0
         elif self._p is None:
-            u.fill(0.0)
-            self._source = Source.NONE
+            self._source = src = Source.NONE
+            cur = self._zeros
         else:
             p = self._p = self._p + 1
-            if self.on_loss == "zero":
-                u.fill(0.0)
-                self._source = Source.ZERO
+            if self._zero_on_loss:
+                self._source = src = Source.ZERO
+                cur = self._zeros
             elif p < self.horizon:
-                np.copyto(u, self._plan[p])
-                self._source = Source.BUFFER
+                self._source = src = Source.BUFFER
+                cur = self._rows[p]
             else:
                 if p == self.horizon:
                     np.copyto(self._x, self._xbar_N)
                 else:
-                    np.dot(self.Phi_K, self._x, out=self._x_next)
+                    self.Phi_K.dot(self._x, out=self._x_next)
                     self._x, self._x_next = self._x_next, self._x
-                np.dot(self.K, self._x, out=u)
-                self._source = Source.TERMINAL
+                cur = self._u
+                self.K.dot(self._x, out=cur)
+                self._source = src = Source.TERMINAL
+        self._cur = cur
         if out is None:
-            return u.copy(), self._source
-        if out.shape != (self.m,):
+            return cur.copy(), src
+        if out.shape != self._m_shape:
             raise ActuatorBufferError(f"out must have shape ({self.m},); got {out.shape}")
-        np.copyto(out, u)
-        return out, self._source
+        np.copyto(out, cur)
+        return out, src
