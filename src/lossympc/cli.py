@@ -646,14 +646,23 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="controller step vs raw DAQP/OSQP, episodes per second")
+    p = sub.add_parser("bench", help="controller step vs DAQP and OSQP baselines; episodes/s")
     p.add_argument("--out", required=True, type=Path, metavar="FILE.json")
     p.add_argument("--quick", action="store_true", help="short runs (for smoke tests)")
     _add_force(p)
+    p.add_argument("--scaling", action="store_true",
+                   help="scaling curves instead (--out is then a folder): step vs N, sets vs"
+                        " T, mRPI vs n, campaign vs workers, as JSON, CSV and PNG")
+    p.add_argument("--curve", action="append", metavar="NAME",
+                   help="with --scaling: (re-)measure only this curve (repeatable; the others"
+                        " of DIR/scaling.json are kept): step_vs_N, sets_vs_T, mrpi_vs_n,"
+                        " campaign_vs_workers")
     p.set_defaults(func=_cmd_bench)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.scaling:
+        return _cmd_bench_scaling(args)
     _check_output_path(args.out, "--out", args.force)
     from lossympc.bench import run_bench
 
@@ -661,15 +670,34 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     created = _written_with_parents(
         [(args.out, "--out")], lambda: write_json_atomic(args.out, res, args.force), args.force
     )
-    def f(v: Any) -> str:
-        return "n/a" if v is None else f"{v:.1f}"
+    from lossympc.bench import summary_lines
 
-    for c in res["cases"]:
-        print(f"{c['name']:36s} ours {f(c['project_us'])} us, raw daqp {f(c['daqp_us'])} us,"
-              f" raw osqp {f(c['osqp_us'])} us, ratio vs daqp {c['ratio_vs_daqp']:.2f}")
-    print(f"thesis-ch2 episodes per second (one core): {res['episodes_per_s']:.0f}")
+    for line in summary_lines(res):
+        print(line)
     _say_created(created)
     print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_bench_scaling(args: argparse.Namespace) -> int:
+    """``lossympc bench --scaling --out DIR`` (lossympc.bench_scaling)."""
+    out: Path = args.out
+    check_output_dir(out, "--out", follow_symlink=args.force)
+    new_parents = folders_to_create(out.parent, "--out", follow_symlink=args.force)
+    from lossympc.bench_scaling import CURVES, run_scaling
+
+    bad = [c for c in args.curve or [] if c not in CURVES]
+    if bad:
+        raise LossyMPCError(f"--curve {bad[0]}: unknown; choose from {', '.join(CURVES)}")
+
+    doc = run_scaling(out, quick=args.quick, curves=args.curve)
+    _say_created(new_parents)
+    for name, c in doc["curves"].items():
+        slopes = ", ".join(f"{k} {v['slope']:.2f}" for k, v in c["series"].items()
+                           if v["slope"] is not None)
+        print(f"{name:20s} log-log slope: {slopes}")
+    print(f"wrote {out / 'scaling.json'}, {out / 'scaling.csv'} and"
+          f" {len(doc['figures'])} PNG plots in {out}")
     return 0
 
 

@@ -46,6 +46,7 @@ __all__ = [
     "ParametricQP",
     "QPResult",
     "Solver",
+    "SolverForm",
     "solve_daqp_raw",
     "solve_osqp_raw",
 ]
@@ -213,6 +214,76 @@ def _clip_inf(v: np.ndarray) -> np.ndarray:
     return np.clip(v, -DAQP_INF, DAQP_INF)
 
 
+@dataclass(frozen=True)
+class SolverForm:
+    """``min 0.5 z'Hz + (f0 + F θ)'z  s.t.  bl0 + Sl θ <= [z[:n_simple]; A z] <= bu0 + Su θ``.
+
+    The first ``n_simple`` entries of the bounds are simple bounds on ``z[:n_simple]``
+    (DAQP's convention; ``±DAQP_INF`` where a variable has none), the rest belong to the
+    rows of ``A`` (``(n_rows, nz)``). Infinite sides are clipped to ``±DAQP_INF``.
+    ``chk_c + chk_S θ >= 0`` are the theta-only rows (checked before any solve);
+    ``n_bounded`` counts the variables with a simple bound.
+    """
+
+    H: np.ndarray
+    f0: np.ndarray
+    F: np.ndarray
+    A: np.ndarray
+    bu0: np.ndarray
+    Su: np.ndarray
+    bl0: np.ndarray
+    Sl: np.ndarray
+    n_simple: int
+    n_bounded: int
+    chk_c: np.ndarray
+    chk_S: np.ndarray
+    empty: bool
+
+
+def _solver_form(
+    H: np.ndarray, f0: np.ndarray, F: np.ndarray, r: _Rows, nt: int, simple_bounds: bool
+) -> SolverForm:
+    nz = H.shape[0]
+    if simple_bounds:
+        # simple bounds: rows equal to e_j, one per variable j (DAQP: first ms variables)
+        unit = (np.count_nonzero(r.A, axis=1) == 1) & (np.abs(r.A.max(axis=1) - 1.0) == 0.0)
+        var = np.where(unit, np.argmax(r.A, axis=1), -1)
+        first: dict[int, int] = {}
+        for i in np.flatnonzero(unit):
+            first.setdefault(int(var[i]), int(i))
+        simple = np.array(sorted(first.values(), key=lambda i: var[i]), dtype=int)
+    else:
+        var = np.zeros(0, dtype=int)
+        simple = np.zeros(0, dtype=int)
+    ms = int(var[simple].max()) + 1 if simple.size else 0
+    general = np.setdiff1d(np.arange(r.A.shape[0]), simple)
+    # rows whose bounds depend on theta first: the online product then fills one
+    # contiguous run per side (see ParametricQP._layout)
+    dep = np.any(r.Su[general] != 0.0, axis=1) | np.any(r.Sl[general] != 0.0, axis=1)
+    general = np.concatenate([general[dep], general[~dep]])
+    cu = np.full(ms, DAQP_INF)
+    cl = np.full(ms, -DAQP_INF)
+    Su = np.zeros((ms, nt))
+    Sl = np.zeros((ms, nt))
+    j = var[simple]
+    cu[j], cl[j], Su[j], Sl[j] = r.cu[simple], r.cl[simple], r.Su[simple], r.Sl[simple]
+    return SolverForm(
+        H=H,
+        f0=f0,
+        F=F,
+        A=np.ascontiguousarray(r.A[general]).reshape(-1, nz),
+        bu0=_clip_inf(np.concatenate([cu, r.cu[general]])),
+        Su=np.vstack([Su, r.Su[general]]),
+        bl0=_clip_inf(np.concatenate([cl, r.cl[general]])),
+        Sl=np.vstack([Sl, r.Sl[general]]),
+        n_simple=ms,
+        n_bounded=int(simple.size),
+        chk_c=r.chk_c,
+        chk_S=r.chk_S,
+        empty=r.empty,
+    )
+
+
 # ------------------------------------------------------------------------- ParametricQP
 
 
@@ -284,6 +355,9 @@ class ParametricQP:
         self._rows = _structure(G, g0, S)
         self._options = dict(options or {})
         self._cold = True
+        self._empty = self._rows.empty
+        self._is_daqp = solver == "daqp"
+        self._no_warm = not self.warm_start
         if solver == "daqp":
             self._setup_daqp()
         else:
@@ -292,22 +366,36 @@ class ParametricQP:
     # ---------------------------------------------------------------------------- setup
 
     def _layout(self, Mu: np.ndarray, cu: np.ndarray, Ml: np.ndarray, cl: np.ndarray) -> None:
-        """One buffer ``[f | upper | lower | checks | aux | sum(theta)] = c + M theta``.
+        """The solver's vectors ``[f | upper | lower] = c + M theta`` and the online product.
 
-        The views ``_f, _u, _l`` are handed to the solver once; the last entry is a cheap
-        finiteness probe for theta (NaN/inf propagates into the sum).
+        The views ``_f, _u, _l`` of ``_vec`` are handed to the solver once. Online only the
+        entries that depend on theta are computed: one product ``_t = _ct + _Mt theta``
+        over those rows, the theta-only checks, ``aux`` and a finiteness probe for theta
+        (the sum of its entries: NaN/inf propagates), then one copy per contiguous run of
+        varying entries into ``_vec``.
         """
         r = self._rows
         nz, nt = self.n_z, self.n_theta
-        mu, ml, mk, na = cu.size, cl.size, r.chk_c.size, self._aux.shape[0]
-        M = np.vstack([self.F, Mu, Ml, r.chk_S, self._aux, np.ones((1, nt))])
-        self._M = np.ascontiguousarray(M.reshape(-1, nt))
-        self._c = np.concatenate([self.f0, cu, cl, r.chk_c, np.zeros(na + 1)])
-        self._buf = self._c.copy()
-        o = np.cumsum([0, nz, mu, ml, mk, na])
-        self._f, self._u, self._l, self._chk, self.aux_value = (
-            self._buf[o[i] : o[i + 1]] for i in range(5)
-        )
+        mu, mk, na = cu.size, r.chk_c.size, self._aux.shape[0]
+        Ms = np.vstack([self.F, Mu, Ml]).reshape(-1, nt)
+        cs = np.concatenate([self.f0, cu, cl])
+        self._vec = cs.copy()
+        self._f, self._u, self._l = self._vec[:nz], self._vec[nz : nz + mu], self._vec[nz + mu :]
+        dep = np.flatnonzero(np.any(Ms != 0.0, axis=1))
+        Mt = np.vstack([Ms[dep], r.chk_S, self._aux, np.ones((1, nt))]).reshape(-1, nt)
+        self._Mt = np.ascontiguousarray(Mt)
+        self._ct = np.concatenate([cs[dep], r.chk_c, np.zeros(na + 1)])
+        self._t = self._ct.copy()
+        nd = dep.size
+        self._chk = self._t[nd : nd + mk]
+        self.aux_value = self._t[nd + mk : nd + mk + na]
+        runs: list[tuple[np.ndarray, np.ndarray]] = []
+        start = 0
+        for i in range(1, nd + 1):  # contiguous runs of dep -> (destination, source)
+            if i == nd or dep[i] != dep[i - 1] + 1:
+                runs.append((self._vec[dep[start] : dep[i - 1] + 1], self._t[start:i]))
+                start = i
+        self._runs = tuple(runs)
         self._has_chk = mk > 0
         chk = self._chk  # a Python min is cheaper than a NumPy reduction for a few entries
         self._chk_min = (lambda: min(chk.tolist())) if mk <= 32 else chk.min
@@ -316,31 +404,25 @@ class ParametricQP:
     def _varying(self, block: np.ndarray) -> bool:
         return bool(np.any(block != 0.0))
 
+    def solver_form(self, simple_bounds: bool | None = None) -> SolverForm:
+        """The two-sided problem this object hands its solver, after the preprocessing.
+
+        ``simple_bounds`` (default: True for DAQP, False for OSQP) folds rows on a single
+        variable into simple bounds on the first ``n_simple`` variables, as DAQP takes them.
+        Theta-only rows are not part of the form (:attr:`SolverForm.chk_c`/``chk_S``
+        hold them); an empty problem (:attr:`SolverForm.empty`) is never solved.
+        Benchmarks use it to drive the raw solvers on exactly the problem we solve.
+        """
+        if simple_bounds is None:
+            simple_bounds = self.solver == "daqp"
+        return _solver_form(self.H, self.f0, self.F, self._rows, self.n_theta, simple_bounds)
+
     def _setup_daqp(self) -> None:
         r = self._rows
-        nz = self.n_z
-        # simple bounds: rows equal to e_j, one per variable j (DAQP: first ms variables)
-        unit = (np.count_nonzero(r.A, axis=1) == 1) & (np.abs(r.A.max(axis=1) - 1.0) == 0.0)
-        var = np.where(unit, np.argmax(r.A, axis=1), -1)
-        first: dict[int, int] = {}
-        for i in np.flatnonzero(unit):
-            first.setdefault(int(var[i]), int(i))
-        simple = np.array(sorted(first.values(), key=lambda i: var[i]), dtype=int)
-        ms = int(var[simple].max()) + 1 if simple.size else 0
-        general = np.setdiff1d(np.arange(r.A.shape[0]), simple)
-        nt = self.n_theta
-        cu = np.full(ms, DAQP_INF)
-        cl = np.full(ms, -DAQP_INF)
-        Su = np.zeros((ms, nt))
-        Sl = np.zeros((ms, nt))
-        j = var[simple]
-        cu[j], cl[j], Su[j], Sl[j] = r.cu[simple], r.cl[simple], r.Su[simple], r.Sl[simple]
-        cu = _clip_inf(np.concatenate([cu, r.cu[general]]))
-        cl = _clip_inf(np.concatenate([cl, r.cl[general]]))
-        Su = np.vstack([Su, r.Su[general]])
-        Sl = np.vstack([Sl, r.Sl[general]])
-        self._A_daqp = np.ascontiguousarray(r.A[general]).reshape(-1, nz)
-        self._ms = int(simple.size)
+        form = _solver_form(self.H, self.f0, self.F, r, self.n_theta, True)
+        self._A_daqp = form.A
+        self._ms = form.n_bounded
+        Su, cu, Sl, cl = form.Su, form.bu0, form.Sl, form.bl0
         self._layout(Su, cu, Sl, cl)
         self._sense0 = np.zeros(cu.size, dtype=np.intc)
         if r.empty:  # never reaches the solver (see solve_fast)
@@ -421,22 +503,25 @@ class ParametricQP:
         For callers on a hot path that already pass ``theta`` as a float array of shape
         ``(n_theta,)``; raises ValueError only for a non-finite theta.
         """
-        buf = self._buf
-        np.dot(self._M, theta, out=buf)
-        buf += self._c
-        if not math.isfinite(buf[-1]):
+        t = self._t
+        self._Mt.dot(theta, out=t)
+        t += self._ct
+        if not math.isfinite(t[-1]):
             raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
-        if self._rows.empty:
+        for dst, src in self._runs:
+            np.copyto(dst, src)
+        if self._empty:
             return None, _STATUS_EMPTY, 0, math.nan
         if self._has_chk and self._chk_min() < -self.eps:
             return None, _STATUS_THETA, 0, math.nan
-        if self.solver == "daqp":
+        if self._is_daqp:
             model = self._model
             model.update(**(self._upd_cold if self._cold else self._upd))
             z, fval, flag, info = model.solve()
-            self._cold = flag != 1 or not self.warm_start
             if flag == 1:
+                self._cold = self._no_warm
                 return z, "optimal", info["iterations"], fval
+            self._cold = True
             status = DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
             return None, status, info["iterations"], math.nan
         solver = self._osqp
