@@ -187,7 +187,9 @@ def _add_sets(sub: argparse._SubParsersAction) -> None:
         "sets", help="offline design: gains, invariant and tightened sets, written as JSON"
     )
     _add_scenario_args(p)
-    p.add_argument("--out", required=True, type=Path, metavar="FILE.json", help="sets JSON file")
+    p.add_argument("--out", type=Path, metavar="FILE.json",
+                   help="sets JSON file (required for linear scenarios; optional for quadrotor "
+                   "scenarios, whose outer-loop design is printed either way)")  # fmt: skip
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="also plot the sets")
     _add_force(p)
     p.set_defaults(func=_cmd_sets)
@@ -207,33 +209,49 @@ def _import_design() -> Callable[[Any], Any]:
 
 
 def _cmd_sets(args: argparse.Namespace) -> int:
-    _check_output_path(args.out, "--out", args.force)
+    if args.out is not None:
+        _check_output_path(args.out, "--out", args.force)
     if args.plot is not None:
         _check_output_path(args.plot, "--plot", args.force)
         _check_plot_format(args.plot)
+    quadrotor = _is_quadrotor_source(args)
+    if args.out is None and not quadrotor:
+        raise LossyMPCError("sets: the argument --out FILE.json is required for a linear "
+                            "scenario (the sets JSON file to write)")  # fmt: skip
     scenario = _load(args)
-    from lossympc.scenarios.quadrotor import QuadrotorScenario
-
-    if isinstance(scenario, QuadrotorScenario):
-        raise LossyMPCError(
-            f"sets: {scenario.name} is a quadrotor scenario, whose outer-loop sets are built "
-            "for each sampling period when it flies; run 'lossympc simulate' on it, or "
-            "'lossympc sets' on a linear scenario"
-        )
-    design_from_scenario = _import_design()
-    design = design_from_scenario(scenario)
-    outputs = [(args.out, "--out")] + ([(args.plot, "--plot")] if args.plot is not None else [])
+    if quadrotor:
+        design = _quadrotor_design(scenario)
+    else:
+        design = _import_design()(scenario)
+    if args.out is None and args.plot is None:
+        print(design.summary())
+        return 0
+    outputs = [(p, o) for p, o in ((args.out, "--out"), (args.plot, "--plot")) if p is not None]
 
     def write() -> None:
-        write_json_atomic(args.out, design.to_json_dict(), args.force)
+        if args.out is not None:
+            write_json_atomic(args.out, design.to_json_dict(), args.force)
         if args.plot is not None:
             _save_atomic(args.plot, design.plot, args.force)
 
     created = _written_with_parents(outputs, write, args.force)
     print(design.summary())
     _say_created(created)
-    print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot is not None else ""))
+    print("wrote " + " and ".join(str(p) for p, _ in outputs))
     return 0
+
+
+def _quadrotor_design(scenario: Any) -> Any:
+    """``sets`` on a quadrotor scenario: the outer loop's design
+    (:func:`lossympc.control.quadrotor_design.tube_design`) on the nonlinear plant."""
+    if scenario.plant != "nonlinear":
+        raise LossyMPCError(
+            f"sets: {scenario.name} flies plant.model = {scenario.plant!r}, whose outer loop "
+            "is built for the vehicle when it flies; use plant.model = \"nonlinear\""
+        )
+    from lossympc.control.quadrotor_design import tube_design
+
+    return tube_design(scenario)
 
 
 def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:

@@ -24,7 +24,9 @@ Regulation is ``x^r = 0``.
   positively invariant set of the LQR gain in ``X ∩ {K x in U}``
   (:func:`~lossympc.control.design.design_nominal`).
 * ``"tube"``: (3.23)-(3.26) with ``initial="tube"``: ``W = B [-w, w]^3`` (the wind bound
-  ``w`` in the input channels, DESIGN.md), ``K = dlqr(A, B, Q, R)`` at the outer period
+  ``w`` in the input channels, ``wind_entry="inputs"``, DESIGN.md) or ``W = B_z [-w, w] /
+  (m K_T)`` (``wind_entry="thrust"``: ``w`` a force in N along ``z_B``;
+  :func:`tube_disturbance_set`), ``K = dlqr(A, B, Q, R)`` at the outer period
   (the thesis' ``K`` is not hard-coded: at 0.02 s its x/y entries are reproduced, its z
   entries do not follow from the stated parameters), ``Z`` the mRPI set, ``X̄ = X ⊖ Z``,
   ``Ū = U ⊖ K Z``, terminal cost ``P`` and set ``X_f``; applied input (3.24).
@@ -80,6 +82,7 @@ from lossympc.models.quadrotor import (
     linear_discrete,
     linear_input_to_plant,
 )
+from lossympc.models.wind import WIND_ENTRIES
 from lossympc.sets.polytope import Polytope
 from lossympc.sets.zonotope import Zonotope
 
@@ -93,6 +96,7 @@ __all__ = [
     "ReferenceSample",
     "SCHEMES",
     "make_outer",
+    "tube_disturbance_set",
 ]
 
 Scheme = Literal["nominal", "tube", "lyapunov"]
@@ -213,6 +217,30 @@ def _box(lo: np.ndarray, hi: np.ndarray) -> Polytope:
     return Polytope.from_box(lo, hi)
 
 
+def tube_disturbance_set(
+    B: np.ndarray, bound: float, entry: str = "inputs", params: QuadrotorParams | None = None
+) -> Zonotope:
+    """The tube's disturbance set ``W`` (6-D zonotope) of the linear model (3.22).
+
+    ``B`` (6, 3) is the discrete input matrix of (3.21) (input ``[theta^r, phi^r, u_T]``),
+    ``bound`` the wind bound ``T_d bar``.  ``entry="inputs"`` (default): ``W = B [-w, w]^3``,
+    the bound in every input channel (rad, rad, thrust command); ``entry="thrust"``:
+    ``W = B_z [-w, w] / (m K_T)``, ``T_d`` a force in N along ``z_B`` entering as the thrust
+    command deviation (:func:`lossympc.models.wind.linear_wind_matrix`).
+    """
+    B = np.asarray(B, dtype=float)
+    if not (math.isfinite(bound) and bound >= 0):
+        raise ValueError(f"bound = {bound!r} must be a finite nonnegative wind bound")
+    if entry == "inputs":
+        return Zonotope(np.zeros(B.shape[0]), B * float(bound))
+    if entry == "thrust":
+        p = params or QuadrotorParams()
+        return Zonotope(np.zeros(B.shape[0]), B[:, 2:3] * (float(bound) / (p.mass * p.K_T)))
+    raise ValueError(
+        f"wind_entry = {entry!r}; pass one of {', '.join(repr(e) for e in WIND_ENTRIES)}"
+    )
+
+
 class LinearOuter(OuterController):
     """Conventional (3.19) or tube (3.23) MPC on (3.21) in tracking form; see module docstring.
 
@@ -239,11 +267,27 @@ class LinearOuter(OuterController):
         estimator_time_constant: float = ESTIMATOR_TIME_CONSTANT,
         disturbance_bound: float | np.ndarray | None = None,
         sensor_max_loss: int = 0,
+        wind_entry: str = "inputs",
+        tube_eps: float = 1e-3,
     ) -> None:
         if scheme not in ("nominal", "tube"):
             raise ValueError(f"scheme = {scheme!r}; LinearOuter runs 'nominal' or 'tube'")
         if not (math.isfinite(period) and period > 0):
             raise ValueError(f"period = {period!r} must be a positive outer period in seconds")
+        if wind_entry not in WIND_ENTRIES:
+            raise ValueError(
+                f"wind_entry = {wind_entry!r}; pass one of "
+                f"{', '.join(repr(e) for e in WIND_ENTRIES)}"
+            )
+        if offset_free and wind_entry != "inputs":
+            raise ValueError(
+                f"offset_free needs wind_entry = 'inputs' (its estimate lives in the input "
+                f"channels); got {wind_entry!r}: set wind.entry = \"inputs\" or offset_free = "
+                "false"
+            )
+        if not (isinstance(tube_eps, (int, float)) and 0 < tube_eps < 1):
+            raise ValueError(f"tube_eps = {tube_eps!r} must lie in (0, 1) (relative mRPI accuracy)")
+        self.wind_entry, self.tube_eps = wind_entry, float(tube_eps)
         self.scheme, self.period, self.psi_ref = scheme, float(period), float(psi_ref)
         self.params = params or QuadrotorParams()
         self.limits = limits or QuadrotorLimits()
@@ -301,9 +345,9 @@ class LinearOuter(OuterController):
                 W = _loss_error_set(A, B, wind_bound + self.disturbance_bound,
                                     self.sensor_max_loss)  # fmt: skip
             else:
-                W = Zonotope(np.zeros(6), B * float(wind_bound))  # W = B [-w, w]^3
+                W = tube_disturbance_set(B, wind_bound, wind_entry, self.params)
             try:
-                d = design_tube(A, B, W, X, U, Q, R, N)
+                d = design_tube(A, B, W, X, U, Q, R, N, eps=self.tube_eps)
             except DesignError as exc:
                 if not self.offset_free:
                     raise
@@ -476,7 +520,9 @@ def make_outer(
 ) -> OuterController:
     """Build the outer controller ``scheme`` in ``("nominal", "tube", "lyapunov")``.
 
-    ``kwargs`` go to :class:`LinearOuter` (``Q``, ``R``, ``solver``) or
+    ``kwargs`` go to :class:`LinearOuter` (``Q``, ``R``, ``solver``, ``wind_entry``,
+    ``tube_eps``; the last two are dropped for Lyapunov MPC, whose plant model takes the wind
+    as the force ``r(q) T_d`` whatever the reading) or
     :class:`~lossympc.control.lyapunov_mpc.LyapunovMPC` (``lam_p``, ``c_p``, ``Q``, ``R_q``,
     ``R_T``, ``method``, ...).  ``wind_bound`` and ``reference_bound`` only affect the linear
     schemes (tube disturbance set; state-set shift of the tracking form).
@@ -487,7 +533,8 @@ def make_outer(
                 "offset_free applies to the linear schemes 'nominal' and 'tube'; Lyapunov MPC "
                 "has no disturbance estimator (set offset_free = false or change the scheme)"
             )
-        for key in ("estimator_time_constant", "disturbance_bound", "sensor_max_loss"):
+        for key in ("estimator_time_constant", "disturbance_bound", "sensor_max_loss",
+                    "wind_entry", "tube_eps"):
             kwargs.pop(key, None)
         return LyapunovOuter(period, N=N, psi_ref=psi_ref, params=params, limits=limits,
                              **kwargs)  # fmt: skip

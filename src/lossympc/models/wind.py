@@ -12,6 +12,18 @@ For the linear model (3.22) the disturbance enters through ``B``: ``w_k = B d(t_
 ``T_d_bar = 0.5`` and ``dt = 0.02`` the x-velocity changes by at most ``0.5 g dt = 0.0981``,
 the figure quoted in 3.4.1.
 
+How ``T_d_bar`` enters the linear model is a reading (DESIGN.md, ``wind.entry``;
+:data:`WIND_ENTRIES`, :func:`linear_wind_matrix`):
+
+``"inputs"`` (default, the reading above)
+    ``M_lin = [1, 1, 1]^T``: ``d = v_d`` in every input channel, ``W = B [-T_d_bar, T_d_bar]^3``.
+``"thrust"``
+    (3.17) with ``M1 = I_{1x1}``: ``T_d`` is a scalar force in N along ``z_B``; in the linear
+    model it is the thrust-command deviation ``T_d / (m K_T)`` (``T = m (g + K_T u_T)``), so
+    ``M_lin = [0, 0, 1 / (m K_T)]^T`` and ``W = B_z [-1, 1] T_d_bar / (m K_T)``: at level
+    attitude the linear plant then feels the acceleration ``T_d / m`` along ``z`` that the
+    nonlinear plant's force ``r(q) T_d`` gives it.
+
 The thesis leaves the distributions open; :meth:`WindGust.sample` draws (our choice)
 ``v0 ~ U(-1, 1)``, ``a ~ U(0, 1)``, ``w ~ U(0.5, 5) rad/s``, ``alpha ~ U(0, 2 pi)``, three
 sinusoids per component, then scales ``v0`` and ``a`` together so that the worst case
@@ -44,6 +56,8 @@ DEFAULT_N_SINES = 3  # sinusoids per speed component, our choice (n_k of (3.18))
 DRYDEN_LENGTH_SCALE = 116.0
 DRYDEN_AIRSPEED = 5.0
 DRYDEN_N_SINES = 64
+#: Readings of how the wind bound enters the linear model (module docstring, ``wind.entry``).
+WIND_ENTRIES = ("inputs", "thrust")
 
 
 def dryden_psd(
@@ -281,6 +295,24 @@ def steady_force_input(force: np.ndarray, params: QuadrotorParams | None = None)
     p = params or QuadrotorParams()
     F = np.asarray(force, dtype=float).reshape(3)
     return np.array([F[0] / (p.mass * p.g), -F[1] / (p.mass * p.g), F[2] / (p.mass * p.K_T)])
+
+
+def linear_wind_matrix(entry: str = "inputs", params: QuadrotorParams | None = None) -> np.ndarray:
+    """``M_lin`` (3, 1) of one speed component for the reading ``entry`` (module docstring).
+
+    Input channels ``[theta^r, phi^r, u_T]`` (rad, rad, thrust command): ``"inputs"`` gives
+    ``[1, 1, 1]^T`` (``d = v_d`` in every channel), ``"thrust"`` gives
+    ``[0, 0, 1 / (m K_T)]^T`` (``T_d`` in N as a thrust-command deviation, (3.13)-(3.14)).
+    """
+    p = params or QuadrotorParams()
+    if entry == "inputs":
+        return np.ones((3, 1))
+    if entry == "thrust":
+        return np.array([[0.0], [0.0], [1.0 / (p.mass * p.K_T)]])
+    raise ValueError(
+        f"entry = {entry!r}; pass one of {', '.join(repr(e) for e in WIND_ENTRIES)} "
+        "(how the wind bound enters the linear model)"
+    )
 
 
 class LinearDisturbanceSet(NamedTuple):

@@ -15,6 +15,10 @@ A quadrotor scenario names an experiment of section 3.4 rather than a linear sys
     estimator_time_constant = 1.0  # offset_free only: s, pole exp(-dt / tau) of dhat
                                    # (default 1.0 nonlinear plant, 0.5 RotorPy)
     disturbance_bound = 0.3        # offset_free only: |dhat_j| clip (input channels)
+    tube_eps = 1e-3        # tube only: relative accuracy of the eps-mRPI set Z
+    lambda_p = 1.0         # lyapunov only: sliding surface s = lambda_p e_p + e_v (1/s)
+    c_p = 1.0              # lyapunov only: reaching rate of (3.43) and (3.34e) (1/s)
+    angle_limits = [2.0, 2.0, 2.0]  # |phi^r|, |theta^r|, |psi^r| <= (rad), Table 3.2
 
     [wind]
     bound = 0.5            # the thesis' T_d bar (N); RotorPy plant: wind speed bound (m/s)
@@ -24,6 +28,8 @@ A quadrotor scenario names an experiment of section 3.4 rather than a linear sys
     airspeed = 5.0         # dryden only: airspeed V (m/s); correlation time L / V
     mean = [4.0, -3.0, 0.0]  # steady wind on top of the gusts: nonlinear plant a force (N,
                              # world frame); RotorPy a wind velocity (m/s, world frame)
+    entry = "inputs"       # how bound enters the linear model: "inputs" (every input
+                           # channel, W = B box) | "thrust" (a force in N along z_B)
 
     [network]
     sensor = { model = "bounded", tau = 2, T = 3 }  # S-C link of the outer loop
@@ -40,6 +46,14 @@ A quadrotor scenario names an experiment of section 3.4 rather than a linear sys
     [plant]
     model = "nonlinear"    # "nonlinear" (3.9)-(3.10) | "rotorpy"
     vehicle = "hummingbird"  # "hummingbird" | "crazyflie" (rotorpy only)
+    kinematics = "exact"   # "exact" Euler rates (3.6) | "small-angle" q' = omega (3.8)
+
+    [inner]                # sliding-mode attitude loop (attitude = "smc" only)
+    reference = "ramp"     # "ramp" (first-order hold) | "hold" (staircase) | "extrapolate"
+    lambda_q = 20.0        # s_q = lambda_q e_q + e_omega (1/s)
+    c_q = 40.0             # ds_q/dt = -c_q s_q - k_q sat(s_q / boundary) (1/s)
+    k_q = 0.0
+    boundary = 0.05
 
 Defaults follow the setup: regulation starts at ``p0 = (0.5, 0.3, 0)``, ``v0 = 0`` with
 perfect attitude for 10 s; tracking at ``p0 = (11, 0, 20)``, ``v0 = (0, 2, 0)`` with the
@@ -50,6 +64,11 @@ speed, not a force).  With ``offset_free`` the tube's bound on the nonlinear pla
 (:func:`lossympc.models.wind.steady_force_input`), and ``disturbance_bound`` to the tube's
 bound (nonlinear plant) or to 40 % of each input channel's half-width (RotorPy,
 :data:`lossympc.sim.rotorpy_plant.DISTURBANCE_FRACTION`).
+The chapter-3 loop keys (``wind.entry``, ``plant.kinematics``, ``control.lambda_p``,
+``control.c_p``, ``control.angle_limits``, ``[inner]``) apply to the nonlinear plant; their
+defaults are the values the code used before they were keys.  ``lambda_p``/``c_p`` are read
+by Lyapunov MPC only, ``tube_eps`` by tube MPC only, ``[inner]`` with ``attitude = "smc"``
+only (ignored otherwise, so ``--set control.scheme=...`` keeps a scenario valid).
 Errors are :class:`~lossympc.errors.ScenarioError` with one line naming
 the key and the fix, as for the linear schema (:mod:`lossympc.scenarios.schema`).
 """
@@ -67,7 +86,7 @@ from typing import Any
 import numpy as np
 
 from lossympc.errors import ScenarioError
-from lossympc.models.wind import DRYDEN_AIRSPEED, DRYDEN_LENGTH_SCALE
+from lossympc.models.wind import DRYDEN_AIRSPEED, DRYDEN_LENGTH_SCALE, WIND_ENTRIES
 from lossympc.network.channels import ChannelSpecError, channel_from_spec
 from lossympc.scenarios.schema import _fail, _suggest, _unknown_key, _what
 
@@ -113,7 +132,9 @@ class QKey:
 
     ``kind``: ``str``, ``choice``, ``int``, ``float``, ``bool``, ``vec3``, ``channel`` (a
     :func:`~lossympc.network.channels.channel_from_spec` table) or ``table``.  ``low``/``high``
-    bound numbers (``low_open``: strictly greater than ``low``); ``hint`` is an example.
+    bound numbers (``low_open``: strictly greater than ``low``; for ``vec3`` ``low`` bounds
+    every entry and ``high`` their magnitude); ``hint`` is an example.  ``meaning`` and
+    ``units`` document the key in ``docs/scenario-schema.md`` (empty: see the module notes).
     """
 
     kind: str
@@ -125,10 +146,19 @@ class QKey:
     low_open: bool = False
     high: float | None = None
     fields: Mapping[str, QKey] = field(default_factory=dict)
+    meaning: str = ""
+    units: str = ""
 
 
 #: Wind models of ``wind.model`` (:mod:`lossympc.models.wind`).
 WIND_MODELS = ("gust", "dryden")
+#: ``plant.kinematics``: the nonlinear plant's Euler-rate map (TOML value -> model's name).
+KINEMATICS: Mapping[str, str] = MappingProxyType({"exact": "exact", "small-angle": "small_angle"})
+#: ``inner.reference``: shaping of the outer loop's (phi^r, theta^r) samples for the inner loop.
+REFERENCE_MODES = ("ramp", "hold", "extrapolate")
+#: Chapter-3 loop keys that only the nonlinear plant reads (refused on RotorPy).
+NONLINEAR_ONLY = ("wind.entry", "plant.kinematics", "control.lambda_p", "control.c_p",
+                  "control.angle_limits", "inner")  # fmt: skip
 
 #: The quadrotor scenario schema (``kind = "quadrotor"``).
 QUADROTOR_SCHEMA: Mapping[str, QKey] = MappingProxyType(
@@ -148,6 +178,27 @@ QUADROTOR_SCHEMA: Mapping[str, QKey] = MappingProxyType(
                                                 low=0.0, low_open=True, high=1e3),
                 "disturbance_bound": QKey("float", hint="disturbance_bound = 0.3", low=0.0,
                                           low_open=True),
+                # chapter-3 loop parameters (issue 9); defaults are the code's, tested equal
+                "tube_eps": QKey("float", hint="tube_eps = 1e-4", default=1e-3, low=0.0,
+                                 low_open=True, high=0.5, meaning="tube only: relative accuracy "
+                                 "ε of the ε-mRPI outer approximation Z (smaller: tighter Z, "
+                                 "slower design)"),
+                "lambda_p": QKey("float", hint="lambda_p = 2.0", default=1.0, low=0.0,
+                                 low_open=True, high=1e3, units="1/s",
+                                 meaning="lyapunov only: sliding-surface gain λ_p of s = λ_p "
+                                 "(p - p^r) + (v - v^r) (3.28)/(3.42); not in the thesis"),
+                "c_p": QKey("float", hint="c_p = 2.0", default=1.0, low=0.0, low_open=True,
+                            high=1e3, units="1/s",
+                            meaning="lyapunov only: reaching rate c_p of the auxiliary law "
+                            "(3.43) and of the Lyapunov constraint (3.34e) s'(ds/dt) <= -c_p "
+                            "||s||^2; not in the thesis"),
+                "angle_limits": QKey("vec3", hint="angle_limits = [2.0, 2.0, 2.0]",
+                                     default=[2.0, 2.0, 2.0], low=0.0, low_open=True,
+                                     high=math.pi,
+                                     units="rad",
+                                     meaning="bounds |phi^r|, |theta^r|, |psi^r| on the "
+                                     "reference attitude (Table 3.2): the linear schemes' input "
+                                     "box U and Lyapunov MPC's (3.34d)"),
             }),
         ),
         "wind": QKey(
@@ -162,6 +213,14 @@ QUADROTOR_SCHEMA: Mapping[str, QKey] = MappingProxyType(
                 "airspeed": QKey("float", hint="airspeed = 5.0", low=0.0, low_open=True,
                                  high=1e3),
                 "mean": QKey("vec3", hint="mean = [2.0, 0.0, 0.0]"),
+                "entry": QKey("choice", hint='entry = "thrust"', default="inputs",
+                              choices=WIND_ENTRIES,
+                              meaning="how wind.bound (T̄d) enters the linear model (DESIGN.md): "
+                              "\"inputs\" = in every input channel, W = B [-T̄d, T̄d]^3 and "
+                              "d = [1, 1, 1] v_d on the linear plant; \"thrust\" = a force in "
+                              "N along z_B, W = B_z [-T̄d, T̄d] / (m K_T) and d = [0, 0, 1 / "
+                              "(m K_T)] v_d, the linear version of the nonlinear plant's force "
+                              "r(q) T_d (which both readings fly)"),
             }),
         ),
         "network": QKey(
@@ -188,6 +247,41 @@ QUADROTOR_SCHEMA: Mapping[str, QKey] = MappingProxyType(
                 "model": QKey("choice", hint='model = "rotorpy"', default="nonlinear",
                               choices=PLANTS),
                 "vehicle": QKey("choice", hint='vehicle = "hummingbird"', choices=VEHICLES),
+                "kinematics": QKey("choice", hint='kinematics = "small-angle"', default="exact",
+                                   choices=tuple(KINEMATICS),
+                                   meaning="nonlinear plant's Euler-rate map: \"exact\" q' = "
+                                   "W(q)^-1 omega (inverse of (3.6), singular at |theta| = "
+                                   "pi/2) or \"small-angle\" q' = omega ((3.8)/(3.10), the "
+                                   "thesis' model; the inner loop then works in body rates)"),
+            }),
+        ),
+        "inner": QKey(
+            "table", hint="[inner] with reference = \"hold\"",
+            meaning="the sliding-mode attitude loop (simulation.attitude = \"smc\"; ignored "
+            "with perfect attitude)",
+            fields=MappingProxyType({
+                "reference": QKey("choice", hint='reference = "hold"', default="ramp",
+                                  choices=REFERENCE_MODES,
+                                  meaning="shaping of the outer loop's (phi^r, theta^r, psi^r) "
+                                  "samples between outer updates: \"ramp\" = first-order hold "
+                                  "reaching the new sample one outer period later, \"hold\" = "
+                                  "staircase with zero rate, \"extrapolate\" = ramp from the "
+                                  "new sample (see lossympc.control.attitude)"),
+                "lambda_q": QKey("float", hint="lambda_q = 20.0", default=20.0, low=0.0,
+                                 low_open=True, high=1e4, units="1/s",
+                                 meaning="sliding-surface gain λ_q of s_q = λ_q e_q + e_omega "
+                                 "(3.35), every axis; not in the thesis"),
+                "c_q": QKey("float", hint="c_q = 40.0", default=40.0, low=0.0, low_open=True,
+                            high=1e4, units="1/s",
+                            meaning="reaching rate c_q of ds_q/dt = -c_q s_q (3.36)-(3.37), "
+                            "every axis; not in the thesis"),
+                "k_q": QKey("float", hint="k_q = 0.5", default=0.0, low=0.0, high=1e4,
+                            units="rad/s^2",
+                            meaning="switching gain k_q of the term -k_q sat(s_q / Phi) "
+                            "(0: none)"),
+                "boundary": QKey("float", hint="boundary = 0.05", default=0.05, low=0.0,
+                                 low_open=True, high=1e3, units="rad/s",
+                                 meaning="boundary-layer width Phi of sat(s_q / Phi)"),
             }),
         ),
     }
@@ -203,7 +297,11 @@ class QuadrotorScenario:
     and ``estimator_time_constant`` (None: the plant's default) configure the offset-free
     outer loop; ``wind_mean`` (3,) is the steady wind
     (N on the nonlinear plant, m/s on RotorPy); ``sensor`` the S-C channel table or None;
-    ``vehicle`` is None on the nonlinear plant.  ``p0``/``v0`` are
+    ``vehicle`` is None on the nonlinear plant.  Chapter-3 loop parameters (issue 9, keys in
+    the module docstring): ``wind_entry`` (``"inputs"`` | ``"thrust"``), ``tube_eps``,
+    ``lambda_p``/``c_p`` (Lyapunov MPC, 1/s), ``angle_limits`` (rad), ``kinematics`` (the
+    model's name, ``"exact"`` | ``"small_angle"``), ``reference_mode`` and the sliding-mode
+    gains ``lambda_q``, ``c_q`` (1/s), ``k_q``, ``smc_boundary``.  ``p0``/``v0`` are
     read-only (3,) arrays.  ``raw`` is the validated TOML dict (after overrides);
     ``source`` the built-in name or file path.  Run it with
     :func:`lossympc.sim.quadrotor_scenario.run_quadrotor_scenario`.
@@ -235,6 +333,17 @@ class QuadrotorScenario:
     disturbance_bound: float | None = None
     wind_mean: np.ndarray = field(default_factory=lambda: np.zeros(3))
     sensor: dict[str, Any] | None = None
+    wind_entry: str = "inputs"
+    tube_eps: float = 1e-3
+    lambda_p: float = 1.0
+    c_p: float = 1.0
+    angle_limits: tuple[float, float, float] = (2.0, 2.0, 2.0)
+    kinematics: str = "exact"
+    reference_mode: str = "ramp"
+    lambda_q: float = 20.0
+    c_q: float = 40.0
+    k_q: float = 0.0
+    smc_boundary: float = 0.05
 
     @property
     def inner_dt(self) -> float:
@@ -303,7 +412,15 @@ def _to_value(value: Any, path: str, spec: QKey) -> Any:
             got = f"{len(value)} entries" if isinstance(value, list) else _what(value)
             raise _fail(path, f"expected 3 numbers (x, y, z), got {got}", f"write {spec.hint}")
         out = np.array([_number(v, f"{path}[{i}]", "0.0") for i, v in enumerate(value)])
-        if spec.high is not None and np.any(np.abs(out) >= spec.high):
+        if spec.low is not None and np.any(out <= spec.low):
+            i = int(np.argmin(out))
+            raise _fail(f"{path}[{i}]", f"must be > {spec.low:g}, got {out[i]:g}",
+                        f"use a value > {spec.low:g}")  # fmt: skip
+        if spec.low is not None and spec.high is not None and np.any(out > spec.high):
+            i = int(np.argmax(out))
+            raise _fail(f"{path}[{i}]", f"must be <= {spec.high:g}, got {out[i]:g}",
+                        f"use a value <= {spec.high:g}")  # fmt: skip
+        if spec.low is None and spec.high is not None and np.any(np.abs(out) >= spec.high):
             i = int(np.argmax(np.abs(out)))
             raise _fail(
                 f"{path}[{i}]",
@@ -380,6 +497,21 @@ def _check_semantics(typed: dict[str, Any]) -> None:
                     'remove it, or set wind.model = "dryden"',
                 )
     _check_offset_free(control, typed.get("network", {}))
+    if model == "rotorpy":
+        for key in NONLINEAR_ONLY:
+            section, _, name = key.partition(".")
+            if (name in typed.get(section, {})) if name else section in typed:
+                raise _fail(key, "only applies to plant.model = 'nonlinear' (RotorPy flies its "
+                            "own attitude loop and wind model)",
+                            'remove it, or set plant.model = "nonlinear"')  # fmt: skip
+    if wind.get("entry", "inputs") != "inputs" and control.get("offset_free", False):
+        raise _fail("wind.entry", "'thrust' is not available with control.offset_free = true "
+                    "(the disturbance estimate lives in every input channel)",
+                    'set wind.entry = "inputs" or control.offset_free = false')  # fmt: skip
+    if wind.get("entry", "inputs") != "inputs" and "mean" in wind and np.any(wind["mean"] != 0):
+        raise _fail("wind.mean", "a steady world-frame force is not a thrust along z_B, so "
+                    "wind.entry = 'thrust' cannot cover it in the tube",
+                    'remove wind.mean or set wind.entry = "inputs"')  # fmt: skip
     bound = wind.get("bound", QUADROTOR_SCHEMA["wind"].fields["bound"].default)
     if (control["scheme"] == "tube" and model == "nonlinear" and bound == 0
             and "tube_bound" not in control):  # fmt: skip
@@ -488,7 +620,30 @@ def parse_quadrotor_scenario(
         disturbance_bound=control.get("disturbance_bound"),
         wind_mean=wind["mean"] if "mean" in wind else _zero3(),
         sensor=typed.get("network", {}).get("sensor"),
+        **_loop_parameters(typed),
     )
+
+
+def _loop_parameters(typed: dict[str, Any]) -> dict[str, Any]:
+    """The chapter-3 loop fields of :class:`QuadrotorScenario` (schema defaults when absent)."""
+
+    def get(section: str, key: str) -> Any:
+        value = typed.get(section, {}).get(key)
+        return QUADROTOR_SCHEMA[section].fields[key].default if value is None else value
+
+    return {
+        "wind_entry": get("wind", "entry"),
+        "tube_eps": float(get("control", "tube_eps")),
+        "lambda_p": float(get("control", "lambda_p")),
+        "c_p": float(get("control", "c_p")),
+        "angle_limits": tuple(float(v) for v in get("control", "angle_limits")),
+        "kinematics": KINEMATICS[get("plant", "kinematics")],
+        "reference_mode": get("inner", "reference"),
+        "lambda_q": float(get("inner", "lambda_q")),
+        "c_q": float(get("inner", "c_q")),
+        "k_q": float(get("inner", "k_q")),
+        "smc_boundary": float(get("inner", "boundary")),
+    }
 
 
 def _zero3() -> np.ndarray:

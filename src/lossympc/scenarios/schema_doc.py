@@ -125,7 +125,9 @@ def _quadrotor_rows(schema: Mapping[str, Any], prefix: str = "") -> list[str]:
         default = "required" if k.required else (
             f"`{k.default!r}`".replace("'", '"') if k.default is not None else "see the notes below"
         )
-        rows.append(f"| `{path}` | {_cell(kind)} | {default} | `{_cell(k.hint)}` |")
+        meaning = getattr(k, "meaning", "") or "see the notes below"
+        rows.append(f"| `{path}` | {_cell(kind)} | {default} | {_cell(getattr(k, 'units', ''))} "
+                    f"| {_cell(meaning)} (e.g. `{_cell(k.hint)}`) |")
     return rows
 
 
@@ -222,8 +224,8 @@ def render_markdown() -> str:
     out += [
         "## Quadrotor scenarios (`kind = \"quadrotor\"`)",
         "",
-        "| key | type | default | example |",
-        "|---|---|---|---|",
+        "| key | type | default | units | meaning |",
+        "|---|---|---|---|---|",
         *_quadrotor_rows(quadrotor.QUADROTOR_SCHEMA),
         "",
         "From `lossympc.scenarios.quadrotor`:",

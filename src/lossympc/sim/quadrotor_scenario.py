@@ -21,22 +21,19 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from lossympc.control.quadrotor_outer import (
-    ESTIMATOR_TIME_CONSTANT,
-    CircleReference,
-    HoverReference,
-    Reference,
-    make_outer,
-)
+from lossympc.control.attitude import SlidingModeAttitude
+from lossympc.control.quadrotor_design import offset_free_options as _offset_free_options
+from lossympc.control.quadrotor_design import outer_of, reference_of
 from lossympc.errors import LossyMPCError
-from lossympc.models.wind import WindGust, steady_force_input
+from lossympc.models.wind import WindGust, linear_wind_matrix
 from lossympc.network.channels import channel_from_spec
-from lossympc.scenarios.quadrotor import QuadrotorScenario, sensor_max_loss
-from lossympc.sim.quadrotor import INNER_DT, simulate, summarize
+from lossympc.scenarios.quadrotor import QuadrotorScenario
+from lossympc.sim.quadrotor import simulate, summarize
 
 __all__ = [
     "GustWindProfile",
     "flight_seed",
+    "inner_of",
     "flights_metrics",
     "reference_of",
     "run_quadrotor_flights",
@@ -81,11 +78,6 @@ class GustWindProfile:
         return np.asarray(self.gust.speed(float(t)), dtype=float).reshape(3) + self.mean
 
 
-def reference_of(scenario: QuadrotorScenario) -> Reference:
-    """The scenario's reference: the origin (regulation) or (3.41) (tracking)."""
-    return CircleReference() if scenario.setup == "tracking" else HoverReference()
-
-
 def _dryden_options(scenario: QuadrotorScenario) -> dict[str, float]:
     return {"length_scale": scenario.wind_length_scale, "airspeed": scenario.wind_airspeed}
 
@@ -93,13 +85,17 @@ def _dryden_options(scenario: QuadrotorScenario) -> dict[str, float]:
 def wind_of(scenario: QuadrotorScenario) -> WindGust:
     """The nonlinear plant's wind (3.17)-(3.18): ``WindGust.sample(default_rng(seed), bound)``,
     the draw of :func:`lossympc.sim.quadrotor.regulation_setup` / ``tracking_setup``; with
-    ``wind.model = "dryden"`` :meth:`WindGust.dryden` with the scenario's scale and airspeed."""
+    ``wind.model = "dryden"`` :meth:`WindGust.dryden` with the scenario's scale and airspeed.
+    ``wind.entry`` sets ``M_lin`` (:func:`~lossympc.models.wind.linear_wind_matrix`: what the
+    linear plant of ``attitude = "perfect"`` feels); the draw is the same under both
+    readings (one speed component, scaled to ``|T_d| <= bound``)."""
     if scenario.wind_bound == 0:
         return WindGust.zero()
     rng = np.random.default_rng(scenario.seed)
+    M_lin = linear_wind_matrix(scenario.wind_entry)
     if scenario.wind_model == "dryden":
-        return WindGust.dryden(rng, scenario.wind_bound, **_dryden_options(scenario))
-    return WindGust.sample(rng, scenario.wind_bound)
+        return WindGust.dryden(rng, scenario.wind_bound, M_lin=M_lin, **_dryden_options(scenario))
+    return WindGust.sample(rng, scenario.wind_bound, M_lin=M_lin)
 
 
 def _attrs(sc: QuadrotorScenario) -> dict[str, Any]:
@@ -114,6 +110,15 @@ def _attrs(sc: QuadrotorScenario) -> dict[str, Any]:
         "N": int(sc.N),
         "offset_free": int(sc.offset_free),
         "wind_mean": [float(v) for v in sc.wind_mean],
+        "wind_entry": sc.wind_entry,
+        "tube_eps": float(sc.tube_eps),
+        "lambda_p": float(sc.lambda_p),
+        "c_p": float(sc.c_p),
+        "angle_limits": [float(v) for v in sc.angle_limits],
+        "lambda_q": float(sc.lambda_q),
+        "c_q": float(sc.c_q),
+        "k_q": float(sc.k_q),
+        "smc_boundary": float(sc.smc_boundary),
     }
 
 
@@ -126,35 +131,22 @@ def sensor_pattern(sc: QuadrotorScenario) -> np.ndarray | None:
     return channel_from_spec(sc.sensor).sample(n_outer, np.random.default_rng([int(sc.seed), 1]))
 
 
-def _offset_free_options(sc: QuadrotorScenario, default_bound: float | None) -> dict[str, Any]:
-    if not sc.offset_free:
-        return {}
-    bound = default_bound if sc.disturbance_bound is None else sc.disturbance_bound
-    return {
-        "offset_free": True,
-        "estimator_time_constant": (
-            sc.estimator_time_constant
-            if sc.estimator_time_constant is not None
-            else (None if sc.plant == "rotorpy" else ESTIMATOR_TIME_CONSTANT)
-        ),
-        "disturbance_bound": bound,
-        "sensor_max_loss": sensor_max_loss(sc) if sc.scheme == "tube" else 0,
-    }
+def inner_of(sc: QuadrotorScenario) -> SlidingModeAttitude:
+    """The scenario's sliding-mode attitude loop (``[inner]`` gains; frame ``"euler"`` on the
+    exact plant, ``"body"`` under ``plant.kinematics = "small-angle"``, as
+    :func:`~lossympc.sim.quadrotor.simulate`'s default)."""
+    frame = "euler" if sc.kinematics == "exact" else "body"
+    return SlidingModeAttitude(lam=sc.lambda_q, c=sc.c_q, k=sc.k_q, boundary=sc.smc_boundary,
+                               frame=frame)  # fmt: skip
 
 
 def _run_nonlinear(sc: QuadrotorScenario) -> xr.Dataset:
-    ref = reference_of(sc)
-    steady = float(np.abs(steady_force_input(sc.wind_mean)).max())
-    tube_bound = sc.wind_bound + steady if sc.tube_bound is None else sc.tube_bound
-    outer = make_outer(
-        sc.scheme, sc.ratio * INNER_DT, N=sc.N, wind_bound=tube_bound,
-        reference_bound=ref.bound() if sc.setup == "tracking" else None,
-        **_offset_free_options(sc, tube_bound),
-    )  # fmt: skip
     return simulate(
-        outer, ref, duration=sc.duration, ratio=sc.ratio, p0=sc.p0, v0=sc.v0,
-        wind=wind_of(sc), attitude=sc.attitude, attrs=_attrs(sc),  # type: ignore[arg-type]
-        wind_force=sc.wind_mean, sensor=sensor_pattern(sc),
+        outer_of(sc), reference_of(sc), duration=sc.duration, ratio=sc.ratio, p0=sc.p0,
+        v0=sc.v0, wind=wind_of(sc), attitude=sc.attitude,  # type: ignore[arg-type]
+        attrs=_attrs(sc), wind_force=sc.wind_mean, sensor=sensor_pattern(sc),
+        inner=inner_of(sc), reference_mode=sc.reference_mode,  # type: ignore[arg-type]
+        kinematics=sc.kinematics,  # type: ignore[arg-type]
     )  # fmt: skip
 
 
