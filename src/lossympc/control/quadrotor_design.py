@@ -176,8 +176,10 @@ def _boxes(scenario: Any, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarr
     return xhi, limits.linear_input_box(params)[1]
 
 
-def _failed_margins(scenario: Any, params: QuadrotorParams) -> list[Margin]:
-    """Margins of the plain (not offset-free) tube design that failed: its ``Z`` again."""
+def _tube_margins(scenario: Any, params: QuadrotorParams) -> list[Margin]:
+    """Assumption 3's margins of the plain (not offset-free) tube design, computed as
+    :func:`~lossympc.control.design.design_tube` does (same ``W``, ``K``, ``X``, ``U``, ε-mRPI
+    ``Z``) without building the controller: for a failed design, and for the bisection."""
     A, B = linear_discrete(scenario.outer_dt, params)
     W = tube_disturbance_set(B, tube_bound_of(scenario), scenario.wind_entry, params)
     K = dlqr(A, B, _Q * np.eye(6), _R * np.eye(3))[0]
@@ -248,8 +250,8 @@ class TubeDesign:
                     "margins": [m.to_dict() for m in self.margins],
                     "x0_feasible": self.x0_feasible})  # fmt: skip
         if self.outer.W is not None:
-            out["W"] = {"center": self.outer.W.center.tolist(),
-                        "generators": self.outer.W.generators.tolist()}  # fmt: skip
+            out["W"] = {"center": self.outer.W.c.tolist(),
+                        "generators": self.outer.W.G.tolist()}  # fmt: skip
         return out
 
     def plot(self, path: str) -> None:
@@ -293,7 +295,7 @@ def tube_design(scenario: Any) -> TubeDesign:
     except DesignError as exc:
         if sc.scheme != "tube" or sc.offset_free:
             raise DesignError(f"{sc.name} ({text}): {exc}") from None
-        bad = max(_failed_margins(sc, params), key=lambda m: m.fraction)
+        bad = max(_tube_margins(sc, params), key=lambda m: m.fraction)
         what = "K Z does not fit in U" if bad.kind == "input" else "Z does not fit in X"
         raise DesignError(
             f"Assumption 3 fails for {sc.name} ({text}, mRPI ε = {sc.tube_eps:g}): {what} on "
@@ -335,13 +337,11 @@ class WindBoundSearch:
 
 
 def _try(scenario: Any, bound: float) -> tuple[bool, float]:
+    """Whether Assumption 3 holds at ``bound`` (the check of ``design_tube``: every row's
+    fraction < 1), and the largest fraction."""
     sc = dataclasses.replace(scenario, wind_bound=float(bound), tube_bound=None)
-    params = QuadrotorParams()
-    try:
-        margins = tube_design(sc).margins
-        return True, max(m.fraction for m in margins)
-    except DesignError:
-        return False, max(m.fraction for m in _failed_margins(sc, params))
+    frac = max(m.fraction for m in _tube_margins(sc, QuadrotorParams()))
+    return frac < 1.0, frac
 
 
 def max_wind_bound(
@@ -364,7 +364,9 @@ def max_wind_bound(
     eps : float, optional
         Relative accuracy of the ε-mRPI set (default: ``control.tube_eps``).
     tol : float
-        Width of the final bracket (same units as the bound).
+        Width of the final bracket (same units as the bound).  Each evaluation computes ``Z``
+        and the margins only (no terminal set, no QP): about 0.3 s at the outer period
+        0.02 s.
     hi : float
         Largest bound searched; ``smallest_infeasible`` is ``inf`` if the design exists there.
 
@@ -372,10 +374,11 @@ def max_wind_bound(
     -------
     WindBoundSearch
         The bracket and the evaluations.  Feasible means Assumption 3 holds (``Z ⊂ X``,
-        ``K Z ⊂ U``) for the scenario's outer period.  ``Z`` scales with the bound, so the
-        first evaluation (at 1) gives the guess ``1 / f`` from its largest row fraction ``f``;
-        the bracket is narrowed by trying ±2 % (then ±10 %) around it, then bisected to
-        ``tol``; every step keeps a feasible lower and an infeasible upper end.
+        ``K Z ⊂ U``) for the scenario's outer period.  ``Z`` grows about linearly with the
+        bound, so each evaluation at ``b`` with largest row fraction ``f`` proposes ``b / f``
+        (stepped ``0.4 tol`` past it, to pin the other end); a proposal outside the bracket
+        or too close to an end is replaced by the midpoint (bisection).  The bracket always
+        has a feasible lower end (or 0) and an infeasible upper end.
     """
     if entry is not None and entry not in WIND_ENTRIES:
         raise ValueError(f"entry = {entry!r}; pass one of {', '.join(map(repr, WIND_ENTRIES))}")
@@ -394,26 +397,23 @@ def max_wind_bound(
         evals.append((float(b), ok, float(frac)))
         return ok, frac
 
-    probe = min(1.0, float(hi))
-    ok, frac = feasible(probe)
-    lo_b, hi_b, hi_known = (probe, float(hi), False) if ok else (0.0, probe, True)
-    guess = probe / frac if frac > 0 else float(hi)
-    for width in (0.02, 0.1):  # tighten the bracket around the scaling guess
-        for b in (guess * (1 - width), guess * (1 + width)):
-            if lo_b < b < hi_b:
-                if feasible(b)[0]:
-                    lo_b = b
-                else:
-                    hi_b, hi_known = b, True
-        if hi_known and hi_b - lo_b <= 2.5 * width * guess:
-            break
-    if not hi_known:
-        if feasible(hi)[0]:
-            lo_b, hi_b = float(hi), math.inf
-    while math.isfinite(hi_b) and hi_b - lo_b > tol:
-        mid = 0.5 * (lo_b + hi_b)
-        if feasible(mid)[0]:
-            lo_b = mid
+    top = float(hi)
+    lo_b, hi_b, hi_known = 0.0, top, False
+    b = min(1.0, top)
+    for _ in range(100):
+        ok, frac = feasible(b)
+        if ok:
+            lo_b = b
         else:
-            hi_b = mid
+            hi_b, hi_known = b, True
+        if ok and b >= top:
+            return WindBoundSearch(sc.wind_entry, float(sc.tube_eps), top, math.inf, evals)
+        if hi_known and hi_b - lo_b <= tol:
+            break
+        nxt = b / frac if frac > 0 else top  # Z grows about linearly with the bound
+        # step just past the guess, so that the other end of the bracket gets pinned too
+        nxt = nxt + 0.4 * tol if ok else nxt - 0.4 * tol
+        if not lo_b < nxt < hi_b or (hi_known and min(nxt - lo_b, hi_b - nxt) < 0.1 * tol):
+            nxt = 0.5 * (lo_b + hi_b)
+        b = min(nxt, top)
     return WindBoundSearch(sc.wind_entry, float(sc.tube_eps), lo_b, hi_b, evals)
