@@ -124,9 +124,11 @@ def test_simulate_quadrotor_scenario_flights_are_seeded_per_episode(tmp_path, ca
     assert sum_a["seed"].iloc[0] == sum_b["seed"].iloc[0] != sum_a["seed"].iloc[1]
 
 
-def test_quadrotor_scenario_refuses_sets_and_campaign_flags(tmp_path, capsys):
-    code, _, err = run(capsys, "sets", "thesis-ch3-regulation", "--out", str(tmp_path / "s.json"))
-    one_line_error(code, err, "quadrotor scenario", "lossympc simulate")
+def test_quadrotor_scenario_refuses_campaign_flags_and_rotorpy_sets(tmp_path, capsys):
+    # `sets` designs a quadrotor scenario's outer loop on the nonlinear plant (issue 9,
+    # tests/control/test_quadrotor_design.py); the RotorPy plant builds its own per vehicle
+    code, _, err = run(capsys, "sets", "rotorpy-hover", "--out", str(tmp_path / "s.json"))
+    one_line_error(code, err, "rotorpy", "nonlinear")
     code, _, err = run(capsys, "simulate", "thesis-ch3-regulation", "--out", str(tmp_path / "q"),
                        "--workers", "2")  # fmt: skip
     one_line_error(code, err, "--workers", "leave --workers out")
