@@ -155,3 +155,11 @@ def test_max_wind_bound_inputs_bracket_is_confirmed_by_the_full_design():
     assert len(r.evaluations) <= 12
     with pytest.raises(ValueError, match="entry"):
         max_wind_bound(sc, "torque")
+
+
+def test_sets_plot_of_a_quadrotor_design(capsys, tmp_path):
+    png = tmp_path / "z.png"
+    code, out, err = _sets(capsys, "--set", "wind.bound=1.0", "--set", "wind.entry=thrust",
+                           "--plot", str(png))  # fmt: skip
+    assert code == 0, err
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"wrote {png}" in out

@@ -48,7 +48,7 @@ __all__ = [
     "Margin",
     "TubeDesign",
     "WindBoundSearch",
-    "limits_of",
+    "quadrotor_limits_of",
     "max_wind_bound",
     "offset_free_options",
     "outer_of",
@@ -69,7 +69,7 @@ def reference_of(scenario: Any) -> Reference:
     return CircleReference() if scenario.setup == "tracking" else HoverReference()
 
 
-def limits_of(scenario: Any) -> QuadrotorLimits:
+def quadrotor_limits_of(scenario: Any) -> QuadrotorLimits:
     """Table 3.2's limits with the scenario's ``control.angle_limits`` (rad)."""
     return QuadrotorLimits(angle_ref=tuple(getattr(scenario, "angle_limits", (2.0, 2.0, 2.0))))
 
@@ -124,7 +124,7 @@ def outer_of(scenario: Any) -> OuterController:
     return make_outer(
         sc.scheme, sc.outer_dt, N=sc.N, wind_bound=tube_bound,
         reference_bound=ref.bound() if sc.setup == "tracking" else None,
-        limits=limits_of(sc), **offset_free_options(sc, tube_bound), **extra,
+        limits=quadrotor_limits_of(sc), **offset_free_options(sc, tube_bound), **extra,
     )  # fmt: skip
 
 
@@ -169,7 +169,7 @@ def _margins(K: np.ndarray, Z: Any, xhi: np.ndarray, uhi: np.ndarray) -> list[Ma
 
 def _boxes(scenario: Any, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
     """State and input half-widths of X and U as :class:`LinearOuter` builds them."""
-    limits = limits_of(scenario)
+    limits = quadrotor_limits_of(scenario)
     xhi = limits.linear_state_box()[1]
     if scenario.setup == "tracking":
         xhi = xhi - reference_of(scenario).bound()
@@ -255,8 +255,11 @@ class TubeDesign:
         return out
 
     def plot(self, path: str) -> None:
-        """Plot the design's sets (:func:`lossympc.report.design_plot.plot_design`)."""
-        self.design.plot(path)
+        """Plot the design's sets (:func:`lossympc.report.design_plot.plot_design`) in the
+        plane ``(z, vz)`` under the thrust reading (where ``Z`` lives), else ``(x, vx)``."""
+        from lossympc.report.design_plot import plot_design
+
+        plot_design(self.design, path, coords=(4, 5) if self.wind_entry == "thrust" else (0, 1))
 
 
 def tube_design(scenario: Any) -> TubeDesign:
