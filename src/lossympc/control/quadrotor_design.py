@@ -231,9 +231,10 @@ class TubeDesign:
             lines.append("Assumption 3 (Z ⊂ X, K Z ⊂ U), support per row vs its bound:")
             for m in self.margins:
                 if m.kind == "input" or m.fraction >= 0.01:
-                    what = "K Z" if m.kind == "input" else "Z"
+                    what, left = ("K Z", "Ū") if m.kind == "input" else ("Z", "X̄")
                     lines.append(f"  {m.row:16s} {what} uses {m.used:.4g} of {m.bound:.4g} "
-                                 f"({100 * m.fraction:.2f} %), margin {m.margin:.4g}")  # fmt: skip
+                                 f"({100 * m.fraction:.2f} %); margin (half-width of {left}) "
+                                 f"{m.margin:.4g}")  # fmt: skip
             worst = max((m for m in self.margins if m.kind == "state"), key=lambda m: m.fraction)
             lines.append(f"  state rows: largest use {100 * worst.fraction:.2f} % ({worst.row})")
         if self.x0_feasible is not None:
