@@ -29,7 +29,7 @@ delivered step ``k``'s packet; if the OCP was infeasible nothing was sent and
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,6 +55,7 @@ __all__ = [
 STREAMS = ("sensor", "actuator", "w", "v")
 
 ControllerFactory = Callable[[Any, Any], MPCController]
+_Generator, _PCG64, _SeedSequence = np.random.Generator, np.random.PCG64, np.random.SeedSequence
 
 
 class SimulationError(LossyMPCError, ValueError):
@@ -68,9 +69,17 @@ def _nonneg_int(value: Any, name: str) -> int:
 
 
 def episode_rngs(seed: int, episode: int) -> dict[str, np.random.Generator]:
-    """The generators of episode ``episode`` of base seed ``seed``, by :data:`STREAMS` name."""
-    seq = np.random.SeedSequence([_nonneg_int(seed, "seed"), _nonneg_int(episode, "episode")])
-    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, seq.spawn(4), strict=True)}
+    """The generators of episode ``episode`` of base seed ``seed``, by :data:`STREAMS` name.
+
+    Stream ``j`` is ``np.random.default_rng(np.random.SeedSequence([seed, episode]).spawn(4)[j])``;
+    the children are built directly (``SeedSequence([seed, episode], spawn_key=(j,))`` is
+    what ``spawn`` builds), which is the same generator at half the cost.
+    """
+    entropy = [_nonneg_int(seed, "seed"), _nonneg_int(episode, "episode")]
+    return {
+        name: _Generator(_PCG64(_SeedSequence(entropy, spawn_key=(j,))))
+        for j, name in enumerate(STREAMS)
+    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,80 +183,150 @@ class EpisodeRunner:
         self.e0 = np.zeros(self.n) if e0 is None else np.asarray(e0, float)
         self.xhat0 = self.x0 - self.e0
         self.steps = int(scenario.steps)
+        self._scratches: dict[int, _Scratch] = {}
 
     def run(self, seed: int, episode: int, steps: int | None = None) -> dict[str, Any]:
         """Simulate one episode; returns the recorded arrays (see the module docstring)."""
+        stacked = self.run_many(seed, (episode,), steps)
+        out: dict[str, Any] = {"seed": int(seed), "episode": int(episode)}
+        out.update((k, v[0]) for k, v in stacked.items() if k != "episode")
+        return out
+
+    def run_many(
+        self, seed: int, episodes: Sequence[int], steps: int | None = None
+    ) -> dict[str, np.ndarray]:
+        """Simulate ``episodes`` (indices) of base seed ``seed``; their arrays stacked.
+
+        Returns the arrays of :meth:`run` with a leading ``episode`` axis (``x`` is
+        ``(E, steps, n)``, ``x_final`` ``(E, n)``, ``u_source`` ``(E, steps)``, ...) and
+        ``"episode"``, the indices as int64. Episode ``i`` gives the same values as
+        ``run(seed, i)`` whatever else is in ``episodes``.
+        """
         steps = self.steps if steps is None else _nonneg_int(steps, "steps")
-        n, m, p = self.n, self.m, self.p
+        seed = _nonneg_int(seed, "seed")
+        eps = [_nonneg_int(e, "episode") for e in episodes]
+        E, n, m, p = len(eps), self.n, self.m, self.p
+        out = {
+            "x": np.empty((E, steps, n)),
+            "x_final": np.empty((E, n)),
+            "xhat": np.empty((E, steps, n)),
+            "xhat_final": np.empty((E, n)),
+            "xbar": np.empty((E, steps, n)),
+            "u": np.empty((E, steps, m)),
+            "y": np.empty((E, steps, p)),
+            "y_received": np.empty((E, steps), dtype=bool),
+            "u_received": np.empty((E, steps), dtype=bool),
+            "feasible": np.empty((E, steps), dtype=bool),
+            "solve_time": np.empty((E, steps)),
+            "step_time": np.empty((E, steps)),
+        }
+        source: list[list[str]] = []
+        status: list[list[str]] = []
+        for e, ep in enumerate(eps):
+            src, st = self._episode(out, e, seed, ep, steps)
+            source.append(src)
+            status.append(st)
+        out["u_source"] = np.array(source, dtype="<U8").reshape(E, steps)
+        out["status"] = np.array(status, dtype=str).reshape(E, steps)
+        out["episode"] = np.array(eps, dtype=np.int64)
+        return out
+
+    def _scratch(self, steps: int) -> _Scratch:
+        sc = self._scratches.get(steps)
+        if sc is None:
+            sc = self._scratches[steps] = _Scratch(steps, self.n, self.m, self.p)
+        return sc
+
+    def _episode(
+        self, out: dict[str, np.ndarray], e: int, seed: int, episode: int, steps: int
+    ) -> tuple[list[str], list[str]]:
+        """Episode ``episode`` into row ``e`` of ``out``; returns its sources and statuses.
+
+        The hot loop: no allocation or validation per step; the rows it writes are views
+        built once per runner (:class:`_Scratch`), copied into ``out`` after the episode.
+        The plant update keeps the order ``(A x + B u) + w`` (results identical for a seed).
+        """
         rngs = episode_rngs(seed, episode)
         s_ok = self.sensor.sample(steps, rngs["sensor"])
         a_ok = self.actuator.sample(steps, rngs["actuator"])
-        w = self.w_sampler.sample(rngs["w"], steps)
-        v = self.v_sampler.sample(rngs["v"], steps) if self.v_sampler is not None else None
+        w = list(self.w_sampler.sample(rngs["w"], steps))
+        of = self.output_feedback
+        v = list(self.v_sampler.sample(rngs["v"], steps)) if of else None  # type: ignore[union-attr]
+        out["y_received"][e] = s_ok
+        out["u_received"][e] = a_ok
+        s_list, a_list = s_ok.tolist(), a_ok.tolist()
 
-        x = np.empty((steps + 1, n))
-        xhat = np.empty((steps + 1, n))
-        xbar = np.empty((steps, n))
-        u = np.empty((steps, m))
-        y = np.empty((steps, p))
-        feasible = np.empty(steps, dtype=bool)
-        solve_time = np.empty(steps)
-        step_time = np.empty(steps)
-        source: list[str] = [""] * steps
-        status: list[str] = [""] * steps
-        tmp = np.empty(n)
+        sc = self._scratch(steps)
+        xr, xhr, xbr, ur, yr = sc.x_rows, sc.xhat_rows, sc.xbar_rows, sc.u_rows, sc.y_rows
+        tmp = sc.tmp
+        feasible: list[bool] = []
+        solve_time: list[float] = []
+        step_time: list[float] = []
+        source: list[str] = []
+        status: list[str] = []
+        add_feasible, add_solve, add_step = feasible.append, solve_time.append, step_time.append
+        add_source, add_status = source.append, status.append
 
         ctrl, buf = self.controller, self.buffer
+        ctrl_step, applied, buf_step = ctrl.step, ctrl.applied, buf.step
         A, B, C = self.A, self.B, self.C
+        dot, perf = np.dot, time.perf_counter
         ctrl.reset(self.xhat0)
         buf.reset()
-        x[0] = self.x0
-        perf = time.perf_counter
-        of = self.output_feedback
+        xr[0][...] = self.x0
         for k in range(steps):
-            xk, yk = x[k], y[k]
+            xk, uk = xr[k], ur[k]
             if of:
-                np.dot(C, xk, out=yk)
+                yk = yr[k]
+                dot(C, xk, out=yk)
                 yk += v[k]  # type: ignore[index]
             else:
-                yk[:] = xk
+                yk = xk  # state feedback: y = x (copied into y after the episode)
             t0 = perf()
-            packet = ctrl.step(yk if s_ok[k] else None)
+            packet = ctrl_step(yk if s_list[k] else None)
             t1 = perf()
-            xhat[k] = ctrl.xhat
-            _, src = buf.step(packet if a_ok[k] else None, out=u[k])
+            xhr[k][...] = ctrl.xhat
+            _, src = buf_step(packet if a_list[k] else None, out=uk)
             t2 = perf()
-            ctrl.applied(u[k], src)
-            step_time[k] = (t1 - t0) + (perf() - t2)
-            xbar[k] = ctrl.xbar
-            feasible[k] = ctrl.feasible
-            solve_time[k] = ctrl.solve_time
-            status[k] = ctrl.status
-            source[k] = src.value
-            xn = x[k + 1]
-            np.dot(A, xk, out=xn)
-            np.dot(B, u[k], out=tmp)
+            applied(uk, src)
+            add_step((t1 - t0) + (perf() - t2))
+            xbr[k][...] = ctrl.xbar
+            add_feasible(ctrl.feasible)
+            add_solve(ctrl.solve_time)
+            add_status(ctrl.status)
+            add_source(src)
+            xn = xr[k + 1]
+            dot(A, xk, out=xn)
+            dot(B, uk, out=tmp)
             xn += tmp
             xn += w[k]
-        xhat[steps] = ctrl.xhat
-        return {
-            "seed": int(seed),
-            "episode": int(episode),
-            "x": x[:steps],
-            "x_final": x[steps],
-            "xhat": xhat[:steps],
-            "xhat_final": xhat[steps],
-            "xbar": xbar,
-            "u": u,
-            "y": y,
-            "y_received": s_ok,
-            "u_received": a_ok,
-            "u_source": np.array(source, dtype="<U8"),
-            "feasible": feasible,
-            "status": np.array(status, dtype=str),
-            "solve_time": solve_time,
-            "step_time": step_time,
-        }
+        xhr[steps][...] = ctrl.xhat
+        out["x"][e] = sc.x[:steps]
+        out["x_final"][e] = sc.x[steps]
+        out["xhat"][e] = sc.xhat[:steps]
+        out["xhat_final"][e] = sc.xhat[steps]
+        out["xbar"][e] = sc.xbar
+        out["u"][e] = sc.u
+        out["y"][e] = sc.y if of else sc.x[:steps]
+        out["feasible"][e] = feasible
+        out["solve_time"][e] = solve_time
+        out["step_time"][e] = step_time
+        return source, status
+
+
+class _Scratch:
+    """One episode's state rows, and a view of each row made once (the hot loop indexes
+    Python lists of views instead of slicing arrays)."""
+
+    def __init__(self, steps: int, n: int, m: int, p: int) -> None:
+        self.x = np.zeros((steps + 1, n))
+        self.xhat = np.zeros((steps + 1, n))
+        self.xbar = np.zeros((steps, n))
+        self.u = np.zeros((steps, m))
+        self.y = np.zeros((steps, p))
+        self.tmp = np.zeros(n)
+        self.x_rows, self.xhat_rows = list(self.x), list(self.xhat)
+        self.xbar_rows, self.u_rows, self.y_rows = list(self.xbar), list(self.u), list(self.y)
 
 
 def check_initial_feasibility(runner: EpisodeRunner) -> None:
@@ -341,7 +420,7 @@ def simulate(
     SimulationError
         When ``check_x0`` finds the first OCP infeasible, or the arguments are invalid.
     """
-    from lossympc.sim.results import episodes_dataset, summarize, write_results
+    from lossympc.sim.results import dataset_from_arrays, summarize, write_results
 
     episodes = _nonneg_int(episodes, "episodes")
     if episodes < 1:
@@ -355,8 +434,7 @@ def simulate(
     if check_x0:
         check_initial_feasibility(runner)
     t0 = time.perf_counter()
-    runs = [runner.run(seed, i) for i in range(episodes)]
-    ds = episodes_dataset(runs, scenario, design, seed)
+    ds = dataset_from_arrays(runner.run_many(seed, range(episodes)), scenario, design, seed)
     ds.attrs["run_seconds"] = time.perf_counter() - t0  # the episodes only (wall clock)
     summary = summarize(ds)
     if out_dir is not None:
