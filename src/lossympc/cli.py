@@ -299,6 +299,14 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
         help="base seed (default: simulation.seed, else 0); episode i of seed S is the same "
         "run whatever N is",
     )
+    p.add_argument(
+        "--no-cache",
+        dest="no_cache",
+        action="store_true",
+        help="design afresh and leave the design cache alone (default: reuse the design of "
+        "the same scenario from the cache, $LOSSYMPC_CACHE_DIR or the user cache folder; "
+        "safe to delete)",
+    )
     _add_dask_args(p, "the episodes")
     p.set_defaults(func=_cmd_simulate)
 
@@ -433,6 +441,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             log=_note,
             force=args.force,
             tls=_tls(args),
+            design_cache=not args.no_cache,
         )
     except KeyboardInterrupt:
         hint = f"; finished chunks are saved in {out}, rerun with --resume" if checkpoint else ""
@@ -449,6 +458,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         f"({res.episodes_run / max(res.seconds, 1e-9):.1f} episodes/s)"
         f" {res.where}"
     )
+    if res.design_source != "given":
+        how = ("reused from the design cache" if res.design_source == "cache"
+               else "computed" + (" (--no-cache)" if args.no_cache else ", saved to the cache"))
+        print(f"design: {how} in {res.design_seconds:.2f} s")  # fmt: skip
     if checkpoint:
         print(
             f"campaign: {res.chunks_run + res.chunks_reused} chunk(s) of {res.chunk} episode(s),"

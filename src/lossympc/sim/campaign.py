@@ -72,6 +72,7 @@ import contextlib
 import copy
 import dataclasses
 import datetime as _dt
+import functools
 import hashlib
 import io
 import json
@@ -91,7 +92,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from distributed.diagnostics.plugin import WorkerPlugin
 
 from lossympc import __version__
 from lossympc._atomic_io import (
@@ -201,11 +201,24 @@ class Problem:
         """Whether a channel is ``bernoulli`` or ``gilbert-elliott``."""
         return any(is_probabilistic(getattr(self.scenario, name)) for name in CHANNELS)
 
-    def design(self) -> Any:
-        """Run the offline design (raises DesignError / NoInvariantSetError if none exists)."""
+    def design(self, cache: bool = False, log: Callable[[str], None] | None = None) -> Any:
+        """Run the offline design (raises DesignError / NoInvariantSetError if none exists).
+
+        ``cache``: reuse the design from the design cache when it holds this scenario's
+        (:func:`~lossympc.control.design_cache.cached_design`), else design and store it;
+        ``log`` receives a note about an entry that was ignored or could not be written."""
+        if cache:
+            return self.cached_design(True, log).design
         from lossympc.control.design import design_from_scenario
 
         return design_from_scenario(self.design_scenario)
+
+    def cached_design(self, cache: bool = True, log: Callable[[str], None] | None = None) -> Any:
+        """:func:`~lossympc.control.design_cache.cached_design` of the design scenario
+        (``cache=False``: designed afresh, the cache untouched)."""
+        from lossympc.control.design_cache import cached_design
+
+        return cached_design(self.design_scenario, use_cache=cache, log=log)
 
 
 def load_problem(name_or_path: str | os.PathLike, overrides: Sequence[str] = ()) -> Problem:
@@ -364,29 +377,39 @@ def _bounds_attr(b: tuple[int, int] | None) -> str:
 # --------------------------------------------------------------------------- the task
 
 
+class _ChunkRunner:
+    """Runs chunks of one campaign: the :class:`~lossympc.sim.linear.EpisodeRunner` is
+    built once (per process) and reused by every chunk."""
+
+    def __init__(self, scenario: Any, design: Any, factory: Any) -> None:
+        from lossympc.sim.linear import EpisodeRunner
+
+        self.scenario, self.design = scenario, design
+        self.runner = EpisodeRunner(scenario, design, factory)
+
+    def __call__(self, seed: int, start: int, stop: int) -> tuple[dict[str, np.ndarray], Any]:
+        """Episodes ``start .. stop-1``: their arrays stacked (plus ``episode``), and the
+        chunk's summary rows."""
+        from lossympc.sim.results import summary_from_arrays
+
+        arrays = self.runner.run_many(seed, range(start, stop))
+        return arrays, summary_from_arrays(arrays, self.scenario, self.design, seed)
+
+
+@functools.lru_cache(maxsize=4)
+def _worker_runner(token: str, payload: bytes) -> _ChunkRunner:
+    """The chunk runner of campaign ``token`` in this worker process: the payload (scenario,
+    design, controller factory) is unpickled and the runner built once per worker, not once
+    per chunk (``token`` is unique per campaign, so runs never mix)."""
+    return _ChunkRunner(*pickle.loads(payload))
+
+
 def _run_chunk(
-    payload: bytes | tuple[Any, Any, Any], seed: int, start: int, stop: int
+    token: str, payload: bytes, seed: int, start: int, stop: int
 ) -> tuple[dict[str, np.ndarray], Any]:
-    """Episodes ``start .. stop-1`` (runs on a worker): the recorded arrays stacked over
-    the chunk's episodes (plus ``episode``), and the chunk's summary rows."""
-    from lossympc.sim.linear import EpisodeRunner
-    from lossympc.sim.results import episodes_dataset, summarize
-
-    scenario, design, factory = pickle.loads(payload) if isinstance(payload, bytes) else payload
-    runner = EpisodeRunner(scenario, design, factory)
-    runs = [runner.run(seed, i) for i in range(start, stop)]
-    arrays = {k: np.stack([r[k] for r in runs]) for k in runs[0] if k not in ("seed", "episode")}
-    arrays["episode"] = np.array([r["episode"] for r in runs], dtype=np.int64)
-    return arrays, summarize(episodes_dataset(runs, scenario, design, seed))
-
-
-def _unstack(arrays: Mapping[str, np.ndarray], seed: int) -> list[dict[str, Any]]:
-    """The episode dicts of :meth:`EpisodeRunner.run` back from stacked arrays."""
-    names = [k for k in arrays if k != "episode"]
-    return [
-        {"seed": seed, "episode": int(ep), **{k: arrays[k][e] for k in names}}
-        for e, ep in enumerate(arrays["episode"])
-    ]
+    """A Dask task: episodes ``start .. stop-1`` of campaign ``token`` (see
+    :class:`_ChunkRunner`); ``payload`` is scattered to each worker once."""
+    return _worker_runner(token, payload)(seed, start, stop)
 
 
 # --------------------------------------------------------------------------- results
@@ -427,17 +450,10 @@ class CampaignResult:
     where: str
     out_dir: Path | None
     episodes_run: int = 0
-
-
-class _IgnoreSigint(WorkerPlugin):
-    """Worker plugin: the worker processes ignore SIGINT, so that Ctrl-C (sent to the whole
-    process group by a terminal) reaches only the client, which closes the cluster."""
-
-    name = "lossympc-ignore-sigint"
-
-    def setup(self, worker: Any) -> None:
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
+    #: where the design came from: "given" (passed in), "computed" or "cache"
+    design_source: str = "given"
+    #: seconds of the design (or of its cache lookup); 0 when it was given
+    design_seconds: float = 0.0
 
 
 @contextlib.contextmanager
@@ -451,18 +467,6 @@ def _sigint_ignored() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
-
-
-class _NoHttp(WorkerPlugin):
-    """Worker plugin: close the worker's HTTP server (distributed always starts one; its
-    routes are emptied by :data:`_PRIVATE_CONFIG` so it serves nothing meanwhile)."""
-
-    name = "lossympc-no-http"
-
-    def setup(self, worker: Any) -> None:
-        server = getattr(worker, "http_server", None)
-        if server is not None:
-            server.stop()
 
 
 #: Dask settings while a local cluster runs: no HTTP routes (no /metrics, no worker pages).
@@ -528,8 +532,10 @@ def local_cluster(workers: int) -> Iterator[Any]:
 
             cluster.sync(stop_http)
         client = stack.enter_context(Client(cluster, security=security))
-        client.register_plugin(_IgnoreSigint())  # restarted workers too
-        client.register_plugin(_NoHttp())
+        from lossympc.sim._dask_plugins import IgnoreSigint, NoHttp
+
+        client.register_plugin(IgnoreSigint())  # restarted workers too
+        client.register_plugin(NoHttp())
         yield client
 
 
@@ -725,11 +731,11 @@ def _merge(
     design: Any,
     seed: int,
 ) -> tuple[Any, Any]:
-    """The ``episodes.nc`` dataset (built by ``episodes_dataset``, exactly as a sequential
+    """The ``episodes.nc`` dataset (built by ``dataset_from_arrays``, exactly as a sequential
     run builds it) and the summary, after checking they hold episodes 0..N-1 once each."""
     import pandas as pd
 
-    from lossympc.sim.results import episodes_dataset
+    from lossympc.sim.results import dataset_from_arrays
 
     arrays = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
     summary = pd.concat([p[1] for p in parts], ignore_index=True)
@@ -742,7 +748,7 @@ def _merge(
                 f"expected 0..{episodes - 1} each once (missing e.g. {missing[:3].tolist()}); "
                 "rerun with --resume"
             )
-    return episodes_dataset(_unstack(arrays, seed), scenario, design, seed), summary
+    return dataset_from_arrays(arrays, scenario, design, seed), summary
 
 
 def _check_manifest(
@@ -808,6 +814,7 @@ def run_campaign(
     force: bool = False,
     log: Callable[[str], None] | None = None,
     tls: Mapping[str, str] | None = None,
+    design_cache: bool = False,
 ) -> CampaignResult:
     """Run (or finish) a campaign of ``episodes`` episodes; see the module docstring.
 
@@ -822,7 +829,9 @@ def run_campaign(
     accepts an ``out_dir`` that is a symbolic link to a folder. ``log(text)`` receives notes
     (a damaged chunk run again, a stale lock taken over; default: the ``lossympc.campaign``
     logger). ``tls``: ``{"ca": ..., "cert": ..., "key": ...}`` file paths for a
-    ``tls://`` ``scheduler``.
+    ``tls://`` ``scheduler``. ``design_cache``: take the design from the design cache
+    (:mod:`lossympc.control.design_cache`) when it holds this scenario's, else design and
+    store it (the ``simulate`` command's default; ``--no-cache`` turns it off).
 
     Parameters
     ----------
@@ -844,6 +853,8 @@ def run_campaign(
         Finish the campaign in ``out_dir`` (refused without a valid manifest).
     checkpoint, progress, on_chunk, controller_factory, check_x0, force, log, tls
         See above.
+    design_cache : bool
+        Reuse / store the design in the design cache (default False).
 
     Returns
     -------
@@ -874,6 +885,7 @@ def run_campaign(
         chunk=chunk, workers=workers, scheduler=scheduler, client=client, resume=resume,
         checkpoint=checkpoint, progress=progress, on_chunk=on_chunk,
         controller_factory=controller_factory, check_x0=check_x0, log=log, tls=tls,
+        design_cache=design_cache,
     )
     if folder is None:
         return _run_campaign(problem, design, None, episodes, seed, **kwargs)
@@ -921,6 +933,7 @@ def _run_campaign(
     check_x0: bool,
     log: Callable[[str], None],
     tls: Mapping[str, str] | None,
+    design_cache: bool,
 ) -> CampaignResult:
     """:func:`run_campaign` once the folder (if any) is locked."""
     from lossympc.sim.linear import EpisodeRunner, check_initial_feasibility
@@ -1020,8 +1033,15 @@ def _run_campaign(
         # the cluster starts (and its workers import) while the design runs here
         dask_client, where = _open(stack, plan, workers, scheduler, client, tls)
         try:
-            if design is None:
+            design_source, design_seconds = "given", 0.0
+            if design is None and design_cache:
+                got = problem.cached_design(True, log)
+                design, design_seconds = got.design, got.seconds
+                design_source = "cache" if got.hit else "computed"
+            elif design is None:
+                t_design = time.perf_counter()
                 design = problem.design()
+                design_source, design_seconds = "computed", time.perf_counter() - t_design
             if check_x0:
                 check_initial_feasibility(EpisodeRunner(scenario, design, controller_factory))
         except (LossyMPCError, ValueError, np.linalg.LinAlgError):
@@ -1055,9 +1075,9 @@ def _run_campaign(
         t0 = time.perf_counter()
         try:
             if dask_client is None:
-                payload = (scenario, design, controller_factory)
+                run_chunk = _ChunkRunner(scenario, design, controller_factory)
                 for j, start, stop in todo:
-                    store(j, start, stop, _run_chunk(payload, seed, start, stop))
+                    store(j, start, stop, run_chunk(seed, start, stop))
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
             else:
                 blob = pickle.dumps((scenario, design, controller_factory))
@@ -1099,7 +1119,7 @@ def _run_campaign(
         _clear_chunks(chunk_dir)
     return CampaignResult(
         ds, summary, risk, design, seed, episodes, chunk, len(todo), reused, seconds, where,
-        folder, sum(b - a for _, a, b in todo),
+        folder, sum(b - a for _, a, b in todo), design_source, design_seconds,
     )
 
 
@@ -1226,12 +1246,15 @@ def _run_on_dask(
     from distributed.scheduler import KilledWorker
 
     token = uuid.uuid4().hex[:12]
+    # the payload travels to each worker once (a worker that joins later fetches it from a
+    # peer); every task names it, and the worker builds its runner once (_worker_runner)
+    payload = client.scatter(blob, broadcast=True, hash=False)
     futures = {}
     for j, start, stop in todo:
         fut = client.submit(
-            _run_chunk, blob, seed, start, stop, key=f"lossympc-chunk-{j:06d}-{token}",
-            pure=False,
-        )
+            _run_chunk, token, payload, seed, start, stop,
+            key=f"lossympc-chunk-{j:06d}-{token}", pure=False,
+        )  # fmt: skip
         futures[fut] = (j, start, stop)
     try:
         for fut in as_completed(list(futures)):
@@ -1249,3 +1272,4 @@ def _run_on_dask(
     finally:
         for fut in futures:
             fut.cancel()
+        payload.release()

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,12 +49,14 @@ __all__ = [
     "EPISODES_FILE",
     "SUMMARY_FILE",
     "ResultsError",
+    "dataset_from_arrays",
     "episodes_dataset",
     "load_results",
     "set_from_attr",
     "QUADROTOR_SUMMARY_COLUMNS",
     "SUMMARY_COLUMNS",
     "summarize",
+    "summary_from_arrays",
     "summary_columns",
     "write_results",
     "violation_counts",
@@ -253,14 +255,68 @@ def _limit_set(parts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
     return H, np.asarray(h)
 
 
+_STACKED = (*_STEP_VARS, "x_final", "xhat_final")
+
+
 def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int) -> Any:
     """Stack episode dicts of :meth:`EpisodeRunner.run` into the ``episodes.nc`` dataset."""
-    xr = _xr()
     if not runs:
         raise ResultsError("no episodes to store")
-    first = runs[0]
-    steps, n = first["x"].shape
-    m, p = first["u"].shape[1], first["y"].shape[1]
+    arrays = {name: np.stack([r[name] for r in runs]) for name in _STACKED}
+    arrays["episode"] = np.array([r["episode"] for r in runs], dtype=np.int64)
+    return dataset_from_arrays(arrays, scenario, design, seed)
+
+
+def dataset_from_arrays(
+    arrays: Mapping[str, np.ndarray], scenario: Any, design: Any, seed: int
+) -> Any:
+    """The ``episodes.nc`` dataset from stacked arrays (those of
+    :meth:`~lossympc.sim.linear.EpisodeRunner.run_many`: ``x`` ``(E, steps, n)``, ...,
+    ``episode`` ``(E,)``); the same dataset :func:`episodes_dataset` builds from the
+    episodes one by one."""
+    xr = _xr()
+    data, coords, attrs = _dataset_parts(arrays, scenario, design, seed)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+class _ArrayDataset:
+    """The read-only face of an ``episodes.nc`` dataset that :func:`summarize` reads
+    (``ds[name].values``, ``ds.variables``, ``ds.attrs``), over plain arrays: a campaign
+    chunk's summary without building an xarray Dataset (~10 ms each)."""
+
+    class _Var:
+        __slots__ = ("values",)
+
+        def __init__(self, values: np.ndarray) -> None:
+            self.values = values
+
+    def __init__(self, data: Mapping[str, Any], attrs: Mapping[str, Any]) -> None:
+        self.variables = {k: v[1] if isinstance(v, tuple) else v for k, v in data.items()}
+        self.attrs = dict(attrs)
+
+    def __getitem__(self, name: str) -> Any:
+        return self._Var(self.variables[name])
+
+
+def summary_from_arrays(
+    arrays: Mapping[str, np.ndarray], scenario: Any, design: Any, seed: int,
+    tol: float = DEFAULT_TOL,
+) -> Any:
+    """:func:`summarize` of :func:`dataset_from_arrays` ``(arrays, ...)``, without building
+    the dataset (same rows, same values)."""
+    data, coords, attrs = _dataset_parts(arrays, scenario, design, seed)
+    data = {**data, "episode": coords["episode"]}
+    return summarize(_ArrayDataset(data, attrs), tol)  # type: ignore[arg-type]
+
+
+def _dataset_parts(
+    arrays: Mapping[str, np.ndarray], scenario: Any, design: Any, seed: int
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """``(data_vars, coords, attrs)`` of the ``episodes.nc`` dataset of ``arrays``."""
+    if arrays["x"].shape[0] == 0:
+        raise ResultsError("no episodes to store")
+    _, steps, n = arrays["x"].shape
+    m, p = arrays["u"].shape[2], arrays["y"].shape[2]
     names = {
         "state": _names(scenario, "state_names", "x", n),
         "input": _names(scenario, "input_names", "u", m),
@@ -273,7 +329,7 @@ def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int
     }
     data: dict[str, Any] = {}
     for name, (inner, desc) in _STEP_VARS.items():
-        arr = np.stack([r[name] for r in runs])
+        arr = arrays[name]
         dims = ("episode", "k") if inner is None else ("episode", "k", inner)
         var_attrs = {"description": desc, "long_name": desc}
         if inner is not None and len(set(units[inner])) == 1:
@@ -286,9 +342,9 @@ def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int
         var_attrs = {"description": desc, "long_name": desc}
         if len(set(units["state"])) == 1:
             var_attrs["units"] = units["state"][0]
-        data[name] = (("episode", "state"), np.stack([r[name] for r in runs]), var_attrs)
+        data[name] = (("episode", "state"), arrays[name], var_attrs)
     coords: dict[str, Any] = {
-        "episode": ("episode", np.array([r["episode"] for r in runs], dtype=np.int64),
+        "episode": ("episode", np.asarray(arrays["episode"], dtype=np.int64),
                     {"long_name": "episode index (its random streams: stream_rule)"}),
         "k": ("k", np.arange(steps, dtype=np.int64),
               {"long_name": "step index", "units": "1"}),
@@ -348,7 +404,7 @@ def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int
                                f"{n if col == 'state' else m} ({col} space)")
         data.update(_set_vars(key, P, col))
     attrs["sets"] = " ".join(k for k, (P, _) in stored.items() if P is not None)
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    return data, coords, attrs
 
 
 def _outside(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray], tol: float) -> np.ndarray:
