@@ -94,3 +94,24 @@ def test_episode_rngs_are_the_spawned_streams():
         for name, child in zip(STREAMS, spawned, strict=True):
             np.testing.assert_array_equal(got[name].random(5),
                                           np.random.default_rng(child).random(5))
+
+
+def test_chunk_summary_and_dataset_from_arrays_match_the_episode_path(runner):
+    import pandas as pd
+
+    from lossympc.sim.results import (
+        dataset_from_arrays,
+        episodes_dataset,
+        summarize,
+        summary_from_arrays,
+    )
+
+    sc, design = runner.scenario, runner.design
+    arrays = runner.run_many(1, range(3, 9))
+    ds = dataset_from_arrays(arrays, sc, design, 1)
+    ref = episodes_dataset([runner.run(1, i) for i in range(3, 9)], sc, design, 1)
+    for name in ref.data_vars:
+        if name not in TIMINGS:
+            np.testing.assert_array_equal(ds[name].values, ref[name].values, err_msg=name)
+    assert repr(ds.attrs) == repr(ref.attrs) and list(ds.coords) == list(ref.coords)
+    pd.testing.assert_frame_equal(summary_from_arrays(arrays, sc, design, 1), summarize(ds))
