@@ -19,12 +19,16 @@ holds ``j*C .. min((j+1)*C, N) - 1``), one task per chunk. Where they run:
 - neither: in this process below :data:`LARGE_CAMPAIGN` episodes or on a one-core machine,
   else a LocalCluster with one worker per core.
 
-The scenario and the design are built once, in the client, pickled once and shipped with
-every task (about 13 kB for thesis-ch2); each task unpickles them and builds its
-:class:`~lossympc.sim.linear.EpisodeRunner` (about 15 ms, against ~1 s of episodes per
-chunk). Rebuilding the design on each worker instead would cost the gain search (10 s for
-thesis-ch2) or, with K/L fixed, still about 1.6 s per worker. A worker returns its chunk's
-dataset and summary rows; the client writes them. A worker that dies is replaced by its
+The scenario and the design are built once, in the client (the design from the design
+cache when ``design_cache``, :mod:`lossympc.control.design_cache`), pickled once and
+scattered to every worker once (about 13 kB for thesis-ch2); each worker unpickles them
+and builds its :class:`~lossympc.sim.linear.EpisodeRunner` once, on its first chunk, and
+reuses it for every later chunk of the campaign (in this process: one runner for all
+chunks). Rebuilding the design on each worker instead would cost the gain search (10 s for
+thesis-ch2) or, with K/L fixed, still about 1.6 s per worker. A chunk's episodes are
+simulated into stacked arrays (:meth:`~lossympc.sim.linear.EpisodeRunner.run_many`) and
+its summary rows computed from them (:func:`~lossympc.sim.results.summary_from_arrays`);
+the worker returns both, the client writes them. A worker that dies is replaced by its
 nanny and the scheduler reruns its task elsewhere (``distributed.scheduler.allowed-failures``
 times, default 3).
 
