@@ -263,7 +263,8 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         type=int,
         default=None,
         metavar="C",
-        help="episodes per task and per checkpoint file (default: N/40, at most 250)",
+        help="episodes per task and per checkpoint file (default: N/40, at most 250, on a "
+        "cluster; N/10, at most 1000, with --workers 1)",
     )
     p.add_argument(
         "--resume",

@@ -10,9 +10,9 @@ by :func:`design_key`, the SHA-256 of a canonical JSON document (:func:`design_i
   ``K``, ``L``, ``Qo``, ``Ro``, ``x0``, ``e0``, ``erpi_tau``, the ``gain_search`` mode and,
   for the dropout scheme, the design bounds ``(tau, T)`` of both channels (values after
   ``--set`` overrides, exact to the last bit: floats as their shortest round-trip repr);
-- the lossympc version, a digest of the package's own source files (an edited checkout
-  never reuses a design made by other code) and the versions of Python, NumPy, SciPy and
-  DAQP.
+- the lossympc version, a digest of the source files of the design code (the ``control``,
+  ``sets``, ``models`` and ``network`` subpackages: an edited checkout never reuses a
+  design made by other code) and the versions of Python, NumPy, SciPy and DAQP.
 
 Simulation-only keys (``steps``, ``seed``, ``disturbance``, a probabilistic channel's drop
 probability once its design bounds are fixed, ...) are not in the key: changing them reuses
@@ -85,12 +85,20 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("lossympc", appauthor=False)) / "designs"
 
 
+#: The parts of the package the design runs (their source is in the key); the simulator,
+#: the CLI, reports and scenario parsing are not (parsed values are in the key themselves).
+_DESIGN_CODE = ("control", "sets", "models", "network", "errors.py", "__init__.py")
+
+
 @lru_cache(maxsize=1)
 def _source_digest() -> str:
-    """SHA-256 over the package's ``.py`` files (relative path and bytes), computed once."""
+    """SHA-256 over the design code's ``.py`` files (:data:`_DESIGN_CODE`: relative path and
+    bytes), computed once per process."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    files = [p for part in _DESIGN_CODE for p in
+             ((root / part).rglob("*.py") if (root / part).is_dir() else [root / part])]
+    for path in sorted(files):
         h.update(path.relative_to(root).as_posix().encode() + b"\0")
         h.update(path.read_bytes() + b"\0")
     return h.hexdigest()

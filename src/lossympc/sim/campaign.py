@@ -286,9 +286,13 @@ def input_hashes(inputs: Mapping[str, str]) -> dict[str, dict[str, str]]:
 # --------------------------------------------------------------------------- helpers
 
 
-def default_chunk(episodes: int) -> int:
-    """Episodes per chunk when none is given: about 40 chunks, at most 250 episodes each
-    (a chunk of thesis-ch2 is then at most about a second of one core)."""
+def default_chunk(episodes: int, in_process: bool = False) -> int:
+    """Episodes per chunk when none is given: on a cluster about 40 chunks, at most 250
+    episodes each (a chunk of thesis-ch2 is then at most about a second of one core); in
+    this process (``in_process``) about 10 chunks, at most 1000 episodes each: chunks there
+    only checkpoint, and each costs its files (~25 ms), so fewer is faster."""
+    if in_process:
+        return max(1, min(4 * _MAX_DEFAULT_CHUNK, math.ceil(episodes / 10)))
     return max(1, min(_MAX_DEFAULT_CHUNK, math.ceil(episodes / 40)))
 
 
@@ -980,7 +984,9 @@ def _run_campaign(
     if seed is None:
         seed = problem.scenario.seed or 0
     seed = _int_arg(seed, "--seed", 0)
-    chunk = _int_arg(default_chunk(episodes) if chunk is None else chunk, "--chunk", 1)
+    if chunk is None:
+        chunk = default_chunk(episodes, _plan(workers, scheduler, client, episodes) == "inprocess")
+    chunk = _int_arg(chunk, "--chunk", 1)
     raw = _normal(problem.raw)
     inputs = input_hashes(problem.inputs) if checkpoint else {}
     if resume and manifest is not None:

@@ -410,12 +410,15 @@ def _dataset_parts(
 def _outside(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray], tol: float) -> np.ndarray:
     """``(..., d)`` points -> bool ``(...)``: outside ``{z : A z <= b + tol}``."""
     A, b = hrep
-    return np.any(points @ A.T - b > tol, axis=-1)
+    ex = points @ A.T
+    ex -= b  # in place: the same values as ``points @ A.T - b``, one temporary less
+    return np.any(ex > tol, axis=-1)
 
 
 def _excess(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     A, b = hrep
-    ex = points @ A.T - b
+    ex = points @ A.T
+    ex -= b
     return np.maximum(ex.max(axis=(-1, -2)), 0.0)
 
 
