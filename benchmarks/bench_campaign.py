@@ -1,10 +1,19 @@
-"""Campaign throughput: thesis-ch2 episodes on a Dask LocalCluster against in-process.
+"""Campaign throughput against the controller-bound limit (issue 11, item 3).
 
-Side by side in one process: the same campaign (same seed, same fixed design) run in this
-process (``workers=1``, no Dask) and on a LocalCluster of ``--workers`` processes; wall
-time from the first episode to the merged results (design excluded, it is shared), and
-the whole ``lossympc simulate`` command as a user runs it (cluster start and gain search
-included). Results of the two runs are checked to be identical.
+The limit of a scenario is ``1 / (median controller step time x steps per episode)``
+episodes per second: what the episodes would reach if nothing but the controller's online
+work (``step_time``: observer + QP + buffer logic, as recorded by the simulator) took time.
+Every figure below is given as episodes/s and as a fraction of the limit measured in the
+same process, with the 1-minute load average beside it (the machine is shared).
+
+1. ``loop``: the bare episode loop, ``EpisodeRunner.run_many`` over ``--loop-episodes``
+   episodes, ``--repeats`` times (median and range).
+2. ``cli``: ``lossympc simulate SCENARIO --episodes N --workers 1`` as a user runs it, one
+   process, start-up included (Python, imports, scenario, design, episodes, merge, files);
+   first with an empty design cache (the design is computed and stored), then again (the
+   design comes from the cache). The limit is taken from that run's own ``step_time``.
+3. ``workers``: the same campaign (fixed design, checkpointed) with ``workers=1`` and
+   ``workers=W`` (a private Dask LocalCluster); episodes only; results checked identical.
 
     .venv/bin/python benchmarks/bench_campaign.py [--episodes 10000] [--workers 2] [--out F]
 """
@@ -13,49 +22,146 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from lossympc.sim.campaign import load_problem, run_campaign
+from lossympc.sim.linear import EpisodeRunner
+from lossympc.sim.results import load_results
+
+
+def load() -> float:
+    return round(os.getloadavg()[0], 2)
+
+
+def limit_of(step_time: np.ndarray, steps: int) -> float:
+    return 1.0 / (float(np.median(step_time)) * steps)
+
+
+def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[str, Any]:
+    runner = EpisodeRunner(problem.scenario, design)
+    runner.run_many(0, range(50))  # warm up
+    rates, fracs, limits, loads, cpu_rates = [], [], [], [], []
+    for r in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        arrays = runner.run_many(r, range(episodes))
+        rate = episodes / (time.perf_counter() - t0)
+        cpu_rates.append(episodes / (time.process_time() - c0))
+        lim = limit_of(arrays["step_time"], runner.steps)
+        rates.append(rate), limits.append(lim), fracs.append(rate / lim), loads.append(load())
+    res = {
+        "episodes": episodes, "repeats": repeats,
+        "episodes_per_s": float(np.median(rates)), "episodes_per_s_range": [min(rates), max(rates)],
+        "limit_per_s": float(np.median(limits)),
+        "median_step_us": 1e6 / (float(np.median(limits)) * runner.steps),
+        "fraction_of_limit": float(np.median(fracs)), "fraction_range": [min(fracs), max(fracs)],
+        "load_average": loads,
+        # per second of this process's CPU time: what an idle core gives, about
+        "episodes_per_cpu_s": float(np.median(cpu_rates)),
+        "cpu_fraction_of_limit": float(np.median(cpu_rates)) / float(np.median(limits)),
+    }  # fmt: skip
+    print(f"loop: {res['episodes_per_s']:.0f} episodes/s, limit {res['limit_per_s']:.0f}/s "
+          f"(median step {res['median_step_us']:.2f} us), {res['fraction_of_limit']:.1%} of it "
+          f"(range {min(fracs):.1%}-{max(fracs):.1%}); per CPU second "
+          f"{res['episodes_per_cpu_s']:.0f}/s "
+          f"= {res['cpu_fraction_of_limit']:.1%}; load {loads}", flush=True)
+    return res
+
+
+def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> dict[str, Any]:
+    exe = str(Path(sys.executable).with_name("lossympc"))
+    env = dict(os.environ, LOSSYMPC_CACHE_DIR=str(tmp / "cache"))
+    sets = [a for o in overrides for a in ("--set", o)]
+    out: dict[str, Any] = {}
+    for label in ("first run (empty cache)", "second run (cached design)"):
+        folder = tmp / f"cli-{len(out)}"
+        cmd = [exe, "simulate", scenario, *sets, "--out", str(folder), "--episodes",
+               str(episodes), "--workers", "1"]  # fmt: skip
+        before = load()
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+        wall = time.perf_counter() - t0
+        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+        ds, _ = load_results(folder)
+        lim = limit_of(ds["step_time"].values, int(ds.attrs["steps"]))
+        row = {
+            "command": " ".join(["lossympc", *cmd[1:3], *(f"'{a}'" for a in sets),
+                                 "--episodes", str(episodes), "--workers", "1"]),
+            "wall_s": wall, "episodes_per_s": episodes / wall, "limit_per_s": lim,
+            "fraction_of_limit": episodes / wall / lim, "load_average": [before, load()],
+            "cpu_s": cpu, "cpu_fraction_of_limit": episodes / cpu / lim,
+            "design_line": next((ln for ln in proc.stdout.splitlines()
+                                 if ln.startswith("design:")), ""),
+        }  # fmt: skip
+        out[label] = row
+        print(f"cli, {label}: {wall:.2f} s wall, {row['episodes_per_s']:.0f} episodes/s, "
+              f"{row['fraction_of_limit']:.1%} of the limit {lim:.0f}/s; CPU {cpu:.2f} s = "
+              f"{row['cpu_fraction_of_limit']:.1%}; {row['design_line']}; "
+              f"load {row['load_average']}", flush=True)
+    return out
+
+
+def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: Path) -> dict:
+    rows: dict[str, Any] = {}
+    results = {}
+    for w in (1, workers):
+        before = load()
+        res = run_campaign(problem, design, tmp / f"w{w}", episodes, 0, workers=w,
+                           progress=False)  # fmt: skip
+        results[w] = res
+        lim = limit_of(res.dataset["step_time"].values, problem.scenario.steps)
+        rows[f"workers={w}"] = {
+            "seconds": res.seconds, "episodes_per_s": episodes / res.seconds,
+            "fraction_of_one_core_limit": episodes / res.seconds / lim, "where": res.where,
+            "load_average": [before, load()],
+        }  # fmt: skip
+        print(f"workers={w}: {res.seconds:.2f} s, {episodes / res.seconds:.0f} episodes/s "
+              f"({res.where}), load {rows[f'workers={w}']['load_average']}", flush=True)
+    for name in ("x", "u", "xhat", "u_source"):
+        np.testing.assert_array_equal(results[1].dataset[name].values,
+                                      results[workers].dataset[name].values)
+    rows["speedup"] = rows[f"workers={workers}"]["episodes_per_s"] / rows["workers=1"][
+        "episodes_per_s"]
+    print(f"speed-up of {workers} workers over 1: {rows['speedup']:.2f}x", flush=True)
+    return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="thesis-ch2")
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--episodes", type=int, default=10000)
+    ap.add_argument("--loop-episodes", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--parts", default="loop,cli,workers")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
-    problem = load_problem("thesis-ch2")
+    parts = set(args.parts.split(","))
+    problem = load_problem(args.scenario, args.overrides)
     design = problem.design()
-    out: dict[str, object] = {"episodes": args.episodes, "workers": args.workers}
+    res: dict[str, Any] = {"scenario": args.scenario, "overrides": args.overrides,
+                           "cpus": os.cpu_count()}  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
-        one = run_campaign(problem, design, Path(tmp, "one"), args.episodes, 0, workers=1)
-        many = run_campaign(
-            problem, design, Path(tmp, "many"), args.episodes, 0, workers=args.workers
-        )
-        for name in ("x", "u", "xhat"):
-            np.testing.assert_array_equal(one.dataset[name].values, many.dataset[name].values)
-        out["inprocess_s"] = one.seconds
-        out["inprocess_episodes_per_s"] = args.episodes / one.seconds
-        out["dask_s"] = many.seconds
-        out["dask_episodes_per_s"] = args.episodes / many.seconds
-        cmd = [
-            str(Path(sys.executable).with_name("lossympc")), "simulate", "thesis-ch2",
-            "--out", str(Path(tmp, "cli")), "--episodes", str(args.episodes),
-            "--workers", str(args.workers),
-        ]  # fmt: skip
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        out["cli_total_s"] = time.perf_counter() - t0
-    for k, v in out.items():
-        print(f"{k:28s} {v:.2f}" if isinstance(v, float) else f"{k:28s} {v}")
+        if "loop" in parts:
+            res["loop"] = bench_loop(problem, design, args.loop_episodes, args.repeats)
+        if "cli" in parts:
+            res["cli"] = bench_cli(args.scenario, args.overrides, args.episodes, Path(tmp))
+        if "workers" in parts:
+            res["workers"] = bench_workers(problem, design, args.episodes, args.workers,
+                                           Path(tmp))  # fmt: skip
     if args.out:
-        Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
+        Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
 
 
 if __name__ == "__main__":
