@@ -404,11 +404,12 @@ class _ChunkRunner:
         return arrays, summary_from_arrays(arrays, self.scenario, self.design, seed)
 
 
-@functools.lru_cache(maxsize=4)
-def _worker_runner(token: str, payload: bytes) -> _ChunkRunner:
-    """The chunk runner of campaign ``token`` in this worker process: the payload (scenario,
-    design, controller factory) is unpickled and the runner built once per worker, not once
-    per chunk (``token`` is unique per campaign, so runs never mix)."""
+@functools.lru_cache(maxsize=16)
+def _worker_runner(token: str, payload: bytes, thread: int) -> _ChunkRunner:
+    """The chunk runner of campaign ``token`` in this worker thread: the payload (scenario,
+    design, controller factory) is unpickled and the runner built once per worker thread,
+    not once per chunk. ``token`` is unique per campaign, so runs never mix; ``thread``
+    keeps a runner (whose controller has state) to one thread of a multi-threaded worker."""
     return _ChunkRunner(*pickle.loads(payload))
 
 
@@ -417,7 +418,7 @@ def _run_chunk(
 ) -> tuple[dict[str, np.ndarray], Any]:
     """A Dask task: episodes ``start .. stop-1`` of campaign ``token`` (see
     :class:`_ChunkRunner`); ``payload`` is scattered to each worker once."""
-    return _worker_runner(token, payload)(seed, start, stop)
+    return _worker_runner(token, payload, threading.get_ident())(seed, start, stop)
 
 
 # --------------------------------------------------------------------------- results
