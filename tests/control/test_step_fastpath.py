@@ -203,3 +203,21 @@ def test_applied_rejects_unknown_source():
     ctrl.reset(np.zeros(4))
     with pytest.raises(ControllerError, match="source must be one of"):
         ctrl.applied(np.zeros(2), "lost")
+
+
+def test_solve_affine_is_solve_fast_on_theta_one():
+    d, w = coupled_design("nominal")  # fixed mode: theta-only rows and aux rows present
+    qp = make_controller(d, w).mpc.qp
+    rng = np.random.default_rng(7)
+    for theta in rng.uniform(-1.0, 1.0, (40, 4)):
+        qp.reset()
+        z1, s1, _, _ = qp.solve_fast(theta)
+        v1 = qp.aux_value.copy()
+        qp.reset()
+        z2, s2, _, _ = qp.solve_affine(np.append(theta, 1.0))
+        assert s1 == s2
+        np.testing.assert_allclose(qp.aux_value, v1, atol=1e-13)
+        if z1 is not None:
+            np.testing.assert_allclose(z2, z1, atol=1e-10)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        qp.solve_affine(np.array([np.nan, 0.0, 0.0, 0.0, 1.0]))

@@ -157,7 +157,7 @@ class MPCController:
         self._aux = mpc.aux_value
         self._has_aux = hi > lo
         self._nx0 = nx0
-        self._solve = mpc.qp.solve_fast
+        self._solve = mpc.qp.solve_affine  # on [x̂ | 1], a view of the estimate below
         # plan rows x̄_{j+p|j} = Ez_p z + Et_p x̂_j, evaluated only on steps that need one
         self._Ez_rows = [np.ascontiguousarray(Ez[i * n : (i + 1) * n]) for i in range(N + 1)]
         self._Et_rows = (
@@ -169,11 +169,14 @@ class MPCController:
         self._plan = _Slot(N, n, m, lo, hi)  # the active plan (last acknowledged "new")
         # estimate: v = [x̂ | u | y] (two, alternating), x̂+ = [A1 B -L] v or [A B] v[:n+m]
         ny = 0 if observer is None else observer.C.shape[0]
+        # (with a zero column for the constant 1 that follows x̂ in v)
         if observer is None:
             self._M_recv = None
-            self._M_lost = np.ascontiguousarray(np.hstack([A, B]))
+            lost = np.hstack([A, B])
         else:
-            self._M_recv, self._M_lost = observer.stacked()
+            recv, lost = observer.stacked()
+            self._M_recv = np.ascontiguousarray(np.insert(recv, n, 0.0, axis=1))
+        self._M_lost = np.ascontiguousarray(np.insert(lost, n, 0.0, axis=1))
         self._v = [_Estimate(n, m, ny), _Estimate(n, m, ny)]
         self._vi = 0
         self._est = self._v[0]
@@ -262,7 +265,7 @@ class MPCController:
         elif self._pending:
             self._predict()
         t0 = _perf()
-        z, status, iters, _ = self._solve(self._xhat)
+        z, status, iters, _ = self._solve(self._est.x1)
         self.solve_time = _perf() - t0
         self.status = status
         self.iterations = iters
@@ -371,16 +374,19 @@ class _Slot:
 
 
 class _Estimate:
-    """``full = [x̂ (n) | u (m) | y (ny)]`` with views ``x``, ``u``, ``y``, ``xu``."""
+    """``full = [x̂ (n) | 1 | u (m) | y (ny)]`` with views ``x``, ``x1 = [x̂ | 1]``, ``u``,
+    ``y``, ``xu = [x̂ | 1 | u]``."""
 
-    __slots__ = ("full", "x", "u", "y", "xu")
+    __slots__ = ("full", "x", "x1", "u", "y", "xu")
 
     def __init__(self, n: int, m: int, ny: int) -> None:
-        self.full = np.zeros(n + m + ny)
+        self.full = np.zeros(n + 1 + m + ny)
+        self.full[n] = 1.0
         self.x = self.full[:n]
-        self.u = self.full[n : n + m]
-        self.y = self.full[n + m :]
-        self.xu = self.full[: n + m]
+        self.x1 = self.full[: n + 1]
+        self.u = self.full[n + 1 : n + 1 + m]
+        self.y = self.full[n + 1 + m :]
+        self.xu = self.full[: n + 1 + m]
 
 
 class NominalController(MPCController):

@@ -386,6 +386,7 @@ class ParametricQP:
         self._Mt = np.ascontiguousarray(Mt)
         self._ct = np.concatenate([cs[dep], r.chk_c, np.zeros(na + 1)])
         self._t = self._ct.copy()
+        self._Mt1 = np.ascontiguousarray(np.hstack([self._Mt, self._ct[:, None]]))
         nd = dep.size
         self._chk = self._t[nd : nd + mk]
         self.aux_value = self._t[nd + mk : nd + mk + na]
@@ -506,6 +507,16 @@ class ParametricQP:
         t = self._t
         self._Mt.dot(theta, out=t)
         t += self._ct
+        return self._solve_vectors()
+
+    def solve_affine(self, theta1: np.ndarray) -> tuple[np.ndarray | None, str, int, float]:
+        """:meth:`solve_fast` for ``theta1 = [theta, 1.0]`` (shape ``(n_theta + 1,)``, the
+        caller keeps the trailing 1): the constant terms come out of the same product."""
+        self._Mt1.dot(theta1, out=self._t)
+        return self._solve_vectors()
+
+    def _solve_vectors(self) -> tuple[np.ndarray | None, str, int, float]:
+        t = self._t
         if not math.isfinite(t[-1]):
             raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
         for dst, src in self._runs:
