@@ -335,12 +335,15 @@ class MPCController:
         np.copyto(est.u, u)
         if self._M_recv is None:
             self._pending = True
-        elif self._y_ok:
-            self._M_recv.dot(est.full, out=self._v[self._vi ^ 1].x)
-            self._swap_estimate()
+            return
+        self._vi ^= 1
+        nxt = self._v[self._vi]
+        if self._y_ok:
+            self._M_recv.dot(est.full, out=nxt.x)
         else:
-            self._M_lost.dot(est.xu, out=self._v[self._vi ^ 1].x)
-            self._swap_estimate()
+            self._M_lost.dot(est.xu, out=nxt.x)
+        self._est = nxt
+        self._xhat = nxt.x
 
 
 _perf = time.perf_counter
