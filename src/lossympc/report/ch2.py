@@ -9,7 +9,6 @@ the same disturbances.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ..control.design import design_from_scenario
 from ..scenarios import load_scenario
+from ..sim.ch2_experiments import design_groups, with_gains
 from ..sim.linear import EpisodeRunner, simulate
 from .html import Claim, Report
 from .progress import quiet
@@ -35,11 +34,6 @@ class Ch2Config:
 
 
 QUICK = Ch2Config(episodes=40, long_episodes=40)
-
-
-def _override_matrix(M: np.ndarray) -> str:
-    """``M`` as a ``--set`` value (JSON, 5 decimals: what Group B runs with)."""
-    return json.dumps(np.round(np.asarray(M, float), 5).tolist())
 
 
 def _fmt_matrix(M: np.ndarray) -> str:
@@ -79,14 +73,10 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
 
     out = Path(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    sc_a = load_scenario("thesis-ch2")
-    design_a = design_from_scenario(sc_a)
+    groups = design_groups()
+    sc_a, design_a, sc_b, design_b = (groups.scenario_a, groups.design_a, groups.scenario_b,
+                                      groups.design_b)  # fmt: skip
     K, L = design_a.K, design_a.L
-    sc_b = load_scenario(
-        "thesis-ch2-groupB",
-        [f"design.K={_override_matrix(K)}", f"design.L={_override_matrix(L)}"],
-    )
-    design_b = design_from_scenario(sc_b)
     log("designs of Group A and Group B done")
     ds_a, sum_a = simulate(sc_a, cfg.episodes, cfg.seed, design=design_a)
     ds_b, sum_b = simulate(sc_b, cfg.episodes, cfg.seed, design=design_b)
@@ -167,11 +157,8 @@ def run_ch2(out_dir: str | Path, report: Report, cfg: Ch2Config = Ch2Config(), *
     longer = [f"simulation.steps={cfg.long_steps}"]
     ds_la, _ = simulate(load_scenario("thesis-ch2", longer), cfg.long_episodes, cfg.seed,
                         design=design_a)  # fmt: skip
-    ds_lb, _ = simulate(
-        load_scenario("thesis-ch2-groupB", [*longer, f"design.K={_override_matrix(K)}",
-                                            f"design.L={_override_matrix(L)}"]),
-        cfg.long_episodes, cfg.seed, design=design_b,
-    )  # fmt: skip
+    ds_lb, _ = simulate(with_gains("thesis-ch2-groupB", K, L, longer), cfg.long_episodes,
+                        cfg.seed, design=design_b)  # fmt: skip
     ES = design_a.sets["E"].set.minkowski_sum(design_a.sets["S"].set)
     conv = _convergence(ds_la["x"].values, ds_lb["x"].values, ES)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))

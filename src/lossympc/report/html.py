@@ -58,13 +58,22 @@ th { background: #f0f0f0; } td.num { text-align: right; font-variant-numeric: ta
 
 @dataclass
 class Claim:
-    """One statement of the thesis beside what we measured."""
+    """One statement of the thesis beside what we measured.
+
+    ``ours``/``verdict``: under lossympc's defaults.  Where another reading of the thesis
+    changes the outcome, ``reading`` names the parameter and its value under that reading,
+    ``reading_ours`` what we measure then and ``reading_verdict`` the verdict (all three
+    empty when no other reading applies).
+    """
 
     claim: str
     thesis: str
     ours: str
     verdict: str  # "agree" | "disagree" | "partial"
     note: str = ""
+    reading: str = ""
+    reading_ours: str = ""
+    reading_verdict: str = ""
 
 
 @dataclass
@@ -123,14 +132,22 @@ class Report:
         self.parts.append("".join(out))
 
     def claims(self, claims: list[Claim]) -> None:
-        out = ["<table class='claims'><tr><th>claim</th><th>thesis</th><th>lossympc</th>"
-               "<th>verdict</th><th>note</th></tr>"]
+        """A claims table; with a second reading on any claim, three more columns: the
+        parameter of the reading that matches the thesis, our result and verdict under it."""
+        alt = any(c.reading for c in claims)
+        head = "<th>claim</th><th>thesis</th><th>lossympc" + (" (our default)" if alt else "")
+        head += "</th><th>verdict</th>"
+        if alt:
+            head += ("<th>reading that matches the thesis</th><th>lossympc under it</th>"
+                     "<th>verdict under it</th>")
+        out = [f"<table class='claims'><tr>{head}<th>note</th></tr>"]
         for c in claims:
-            out.append(
-                f"<tr><td>{_inline(c.claim)}</td><td>{_inline(c.thesis)}</td>"
-                f"<td>{_inline(c.ours)}</td><td class='{html.escape(c.verdict)}'>"
-                f"{html.escape(c.verdict)}</td><td>{_inline(c.note)}</td></tr>"
-            )
+            row = (f"<tr><td>{_inline(c.claim)}</td><td>{_inline(c.thesis)}</td>"
+                   f"<td>{_inline(c.ours)}</td>{_verdict(c.verdict)}")
+            if alt:
+                row += (f"<td>{_inline(c.reading)}</td><td>{_inline(c.reading_ours)}</td>"
+                        + (_verdict(c.reading_verdict) if c.reading_verdict else "<td></td>"))
+            out.append(row + f"<td>{_inline(c.note)}</td></tr>")
         out.append("</table>")
         self.parts.append("".join(out))
 
@@ -150,6 +167,10 @@ class Report:
             raise FileNotFoundError(f"report figures missing under {out}: {', '.join(missing)}")
         write_text_atomic(out / "report.html", self.render())
         return out / "report.html"
+
+
+def _verdict(v: str) -> str:
+    return f"<td class='{html.escape(v)}'>{html.escape(v)}</td>"
 
 
 def _inline(text: str) -> str:

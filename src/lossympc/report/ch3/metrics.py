@@ -1,0 +1,89 @@
+"""Chapter 3 metrics: small functions of one flight's Dataset
+(:func:`lossympc.sim.ch3_experiments.fly`).
+
+* *settling time*: the time after which ``||p - p^r||`` stays within 10 % of its initial
+  value (NaN when it never does or the run diverged).
+* *late RMS*: RMS of the position / velocity error per axis group over ``t >= T/2``.
+* *reference-angle fluctuation*: peak-to-peak, over outer updates in a window, of the
+  reference roll/pitch minus the feed-forward attitude ``euler_ff`` that produces the
+  reference acceleration of (3.41) (so the circle's own, smooth attitude does not count);
+  the larger of roll and pitch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["flight_metrics", "fluctuation", "late_rms", "settle_time", "windows"]
+
+
+def _ok(ds: xr.Dataset) -> np.ndarray:
+    return np.isfinite(ds["p"].values).all(axis=1)
+
+
+def _rms(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) if len(e) else math.nan
+
+
+def settle_time(ds: xr.Dataset, fraction: float = 0.1) -> float:
+    """Time (s) after which ``||p - p^r||`` stays within ``fraction`` of its initial value."""
+    t, ok = ds["t"].values, _ok(ds)
+    dist = np.linalg.norm(ds["p"].values - ds["p_ref"].values, axis=1)
+    big = np.flatnonzero(~(dist[ok] <= fraction * dist[0]))
+    if big.size == 0:
+        return 0.0
+    if big[-1] + 1 < int(ok.sum()) and math.isnan(ds.attrs.get("diverged_time", math.nan)):
+        return float(t[ok][big[-1] + 1])
+    return math.nan
+
+
+def late_rms(ds: xr.Dataset, var: str, cols: list[int]) -> float:
+    """RMS of ``var - var_ref`` (``var`` is ``"p"`` or ``"v"``) over the axes ``cols`` and
+    ``t >= T/2``."""
+    t, ok = ds["t"].values, _ok(ds)
+    late = ok & (t >= float(ds.attrs["duration"]) / 2)
+    e = (ds[var].values - ds[f"{var}_ref"].values)[late][:, cols]
+    return float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+
+
+def windows(T: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Early ``[0, min(10, T/2))`` and late ``[max(T - 10, T/2), T)`` windows of a ``T`` s run."""
+    return (0.0, min(10.0, T / 2)), (max(T - 10.0, T / 2), T)
+
+
+def fluctuation(ds: xr.Dataset, window: tuple[float, float]) -> float:
+    """Reference-angle fluctuation (rad) over outer updates with ``window[0] <= t <
+    window[1]`` (module docstring); NaN with fewer than two updates there."""
+    t = ds["t"].values
+    upd = ds["outer_update"].values & _ok(ds)
+    dev = (ds["euler_ref"].values - ds["euler_ff"].values)[upd][:, :2]
+    sel = (t[upd] >= window[0]) & (t[upd] < window[1])
+    return float(np.ptp(dev[sel], axis=0).max()) if sel.sum() > 1 else math.nan
+
+
+def flight_metrics(ds: xr.Dataset) -> dict[str, float]:
+    """Every derived number the chapter 3 tables and claims read from one flight:
+    ``settle_time``, ``late_rms_{xy,z,vxy,vz}``, ``fluct_early``/``fluct_late``
+    (:func:`windows`), ``fluct_from_1s`` (1 s to ``min(10, T)``), ``yaw_max``,
+    ``rms_after_5s`` and ``max_ref_angle_0.2s`` (largest |φʳ|, |θʳ| in the first 0.2 s)."""
+    t, ok = ds["t"].values, _ok(ds)
+    err = ds["p"].values - ds["p_ref"].values
+    T = float(ds.attrs["duration"])
+    out: dict[str, Any] = {"settle_time": settle_time(ds)}
+    for name, cols in (("xy", [0, 1]), ("z", [2])):
+        out[f"late_rms_{name}"] = late_rms(ds, "p", cols)
+        out[f"late_rms_v{name}"] = late_rms(ds, "v", cols)
+    early, late = windows(T)
+    out["fluct_early"] = fluctuation(ds, early)
+    out["fluct_late"] = fluctuation(ds, late)
+    out["fluct_from_1s"] = fluctuation(ds, (1.0, min(10.0, T)))
+    out["yaw_max"] = float(np.max(np.abs(ds["euler"].values[ok, 2]))) if ok.any() else math.nan
+    out["rms_after_5s"] = _rms(err[ok & (t >= 5.0)])
+    first = ok & (t < 0.2)
+    out["max_ref_angle_0.2s"] = (float(np.max(np.abs(ds["euler_ref"].values[first, :2])))
+                                 if first.any() else math.nan)  # fmt: skip
+    return out
