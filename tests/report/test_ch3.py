@@ -19,6 +19,10 @@ TINY = Ch3Config(
     tracking_duration=0.8,
     bisect_tol=2.0,  # two evaluations: 2.5 and 1.25
     diagnostic_duration=0.2,
+    thrust_bounds=(1.9,),
+    lyapunov_seeds=(0,),
+    hold_ratios=(),
+    design_limit_tol=0.5,
 )
 
 
@@ -34,12 +38,16 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, str]:
 def test_figures_exist_and_are_referenced(tiny):
     out, _, page = tiny
     figs = re.findall(r'<img src="([^"]+)"', page)
-    assert len(figs) == 2 + 2 * 2  # regulation per bound; translational + rotational per ratio
+    # regulation per bound; translational + rotational per ratio; the thrust reading's
+    # regulation per bound; the ratio-1 mechanism
+    assert len(figs) == 2 + 2 * 2 + 1 + 1
     for rel in figs:
         assert (out / rel).read_bytes()[:8] == PNG, rel
     names = " ".join(figs)
     for num in ("3_2", "3_4", "3_5", "3_6", "3_11", "3_12"):
         assert f"fig{num}_" in names
+    assert "ch3_fig3_4_regulation_thrust_reading.png" in names
+    assert "ch3_ratio1_mechanism.png" in names
 
 
 def test_tables_and_claims(tiny):
@@ -47,6 +55,7 @@ def test_tables_and_claims(tiny):
     assert "Claims of section 3.4" in page and "Parameters we had to choose" in page
     assert page.count("<table") >= 6  # parameters, gains, regulation, bisection, tracking, claims
     assert len(res["regulation"]) == 6 and len(res["tracking"]) == 7  # + the diagnostic run
+    assert "readings (issue 9)" in page and "lossympc under it" in page
     failed = [r for r in res["regulation"] if r["T̄d"] == 1.9 and r["scheme"] == "tube"]
     assert failed[0]["status"].startswith("design fails: Assumption 3")
     ok = [r for r in res["tracking"] if r["status"] == "ok"]
@@ -74,3 +83,22 @@ def test_ch3_is_a_reproduce_chapter():
     assert "ch3" in reproduce.CHAPTERS and "ch3" in reproduce._RUNNERS
     assert set(QUICK.tracking_ratios) == {1, 3, 5, 20}
     assert QUICK.tracking_duration < 60.0 and QUICK.bisect_tol > 0.02
+
+
+def test_readings_are_flown_and_judged(tiny):
+    _, res, page = tiny
+    # under the thrust reading (eps 1e-4) 1.25 N stays feasible, under ours it does not
+    b = res["bisection_thrust"]
+    assert [e["T_d bar"] for e in b["evaluations"]] == [2.5, 1.25]
+    assert b["largest_feasible"] == 1.25 and b["smallest_infeasible"] == 2.5
+    lim = {(d["entry"], d["eps"]): d for d in res["design_limits"]}
+    assert lim[("inputs", 1e-3)]["smallest_infeasible"] < 1.6  # u_T's bound 1.091 caps it
+    assert lim[("thrust", 1e-4)]["largest_feasible"] > 1.5  # ≈ 1.9 N
+    by = {c["claim"]: c for c in res["claims"]}
+    limit = by["The largest T̄d tube MPC handles is about 1.9 (OCP infeasible above it)"]
+    assert limit["reading"].startswith("wind.entry = thrust") and limit["reading_verdict"]
+    reg19 = [r for r in res["readings"] if r["reading"] == "thrust" and r["scheme"] == "tube"]
+    assert reg19 and reg19[0]["status"] != "design fails"  # the tube exists at 1.9 N
+    small = [r for r in res["readings"] if r["reading"] == "small-angle"]
+    assert small and small[0]["diverged (s)"] != small[0]["diverged (s)"]  # NaN: no singularity
+    assert "plant.kinematics=small-angle" in small[0]["overrides"]

@@ -7,6 +7,8 @@
   whose ``error`` holds the offline design's message when the scheme has no design.
 * :func:`bisect_tube_wind_bound`: the largest ``T_d bar`` at which tube MPC "stays feasible"
   over a regulation flight, by bisection on flights.
+* :func:`design_wind_limits`: the largest ``T_d bar`` at which the tube design exists, per
+  reading of ``wind.entry`` and ε (:func:`lossympc.control.quadrotor_design.max_wind_bound`).
 * :func:`tube_gain_analysis`: dlqr's tube gain beside a quoted one
   (:mod:`lossympc.control.gain_fit`).
 * :func:`loop_parameters`: the values of the loop's parameters the thesis does not state
@@ -26,10 +28,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from lossympc.control.attitude import SlidingModeAttitude
 from lossympc.control.design import DesignError
 from lossympc.control.gain_fit import tube_gain_analysis
 from lossympc.control.lyapunov_mpc import LyapunovMPC
+from lossympc.control.quadrotor_design import max_wind_bound
 from lossympc.models.quadrotor import (
     QuadrotorLimits,
     QuadrotorParams,
@@ -37,11 +39,12 @@ from lossympc.models.quadrotor import (
 )
 from lossympc.models.wind import DEFAULT_FREQUENCY_RANGE, DEFAULT_N_SINES
 from lossympc.scenarios import load_scenario
-from lossympc.sim.quadrotor_scenario import reference_of, run_quadrotor_scenario
+from lossympc.sim.quadrotor_scenario import inner_of, reference_of, run_quadrotor_scenario
 
 __all__ = [
     "Flight",
     "bisect_tube_wind_bound",
+    "design_wind_limits",
     "feedforward_attitude",
     "fly",
     "loop_parameters",
@@ -175,6 +178,34 @@ def bisect_tube_wind_bound(
             "evaluations": evals, "duration": float(duration), "tol": float(tol)}  # fmt: skip
 
 
+def design_wind_limits(
+    readings: Sequence[tuple[str, float | None]] = (("inputs", None), ("thrust", None)),
+    tol: float = 1e-3, overrides: Sequence[str] = (), name: str = "thesis-ch3-regulation",
+) -> list[dict[str, Any]]:  # fmt: skip
+    """Largest ``T_d bar`` for which the tube design of scenario ``name`` exists (Assumption
+    3), per ``(wind.entry, ε)`` in ``readings`` (ε None: the scenario's ``control.tube_eps``),
+    bracketed to ``tol``.
+
+    Returns
+    -------
+    list of dict
+        One per reading: ``entry``, ``eps``, ``largest_feasible``, ``smallest_infeasible``
+        (N under ``"thrust"``, input-channel units under ``"inputs"``), ``evaluations``
+        (designs tried), ``seconds``.
+    """
+    sc = load_scenario(name, list(overrides))
+    out = []
+    for entry, eps in readings:
+        t0 = time.perf_counter()
+        r = max_wind_bound(sc, entry, eps=eps, tol=tol)
+        out.append({"entry": entry, "eps": float(r.eps),
+                    "largest_feasible": float(r.largest_feasible),
+                    "smallest_infeasible": float(r.smallest_infeasible),
+                    "evaluations": len(r.evaluations),
+                    "seconds": round(time.perf_counter() - t0, 2)})  # fmt: skip
+    return out
+
+
 def loop_parameters(name: str = "thesis-ch3-tracking",
                     overrides: Sequence[str] = ()) -> dict[str, Any]:  # fmt: skip
     """The chapter 3 loop's parameters that the thesis does not state, as a run of scenario
@@ -183,27 +214,35 @@ def loop_parameters(name: str = "thesis-ch3-tracking",
     Returns
     -------
     dict
-        ``N`` (horizon, outer periods), ``seed``, ``smc`` (``lam``, ``c``, ``k``: (3,) lists,
-        the sliding-mode gains λ_q, c_q and switching gain), ``lyapunov`` (``lam_p``, ``c_p``,
+        ``N`` (horizon, outer periods), ``seed``, ``wind_entry``, ``tube_eps``,
+        ``kinematics``, ``reference_mode``, ``smc`` (``lam``, ``c``, ``k``: (3,) lists,
+        the sliding-mode gains λ_q, c_q and switching gain; ``boundary``), ``lyapunov``
+        (``lam_p``, ``c_p``,
         ``Q``, ``R_q`` diagonals, ``R_T``), ``wind`` (``n_sines``, ``frequency_range`` rad/s),
         ``vehicle`` (``mass`` kg, ``g`` m/s², ``K_T`` 1/kg, ``thrust_dev`` N, ``angle_ref``
         rad, ``u_T_bound`` = thrust_dev / (m K_T), the tube's bound on ``u_T``).
     """
     sc = load_scenario(name, list(overrides))
-    att = SlidingModeAttitude()
-    lyap = LyapunovMPC(0.02, 2)
-    params, limits = QuadrotorParams(), QuadrotorLimits()
+    att = inner_of(sc)
+    lyap = LyapunovMPC(0.02, 2)  # its weights: the schema does not expose them
+    params = QuadrotorParams()
     return {
         "N": int(sc.N),
         "seed": int(sc.seed),
-        "smc": {"lam": att.lam.tolist(), "c": att.c.tolist(), "k": att.k.tolist()},
-        "lyapunov": {"lam_p": float(lyap.lam_p), "c_p": float(lyap.c_p),
+        "wind_entry": sc.wind_entry,
+        "tube_eps": float(sc.tube_eps),
+        "kinematics": sc.kinematics,
+        "reference_mode": sc.reference_mode,
+        "smc": {"lam": att.lam.tolist(), "c": att.c.tolist(), "k": att.k.tolist(),
+                "boundary": float(att.boundary), "frame": att.frame},
+        "lyapunov": {"lam_p": float(sc.lambda_p), "c_p": float(sc.c_p),
                      "Q": np.diag(lyap.Q).tolist(), "R_q": np.diag(lyap.R_q).tolist(),
-                     "R_T": float(lyap.R_T)},  # fmt: skip
+                     "R_T": float(lyap.R_T)},
         "wind": {"n_sines": int(DEFAULT_N_SINES),
                  "frequency_range": [float(v) for v in DEFAULT_FREQUENCY_RANGE]},
         "vehicle": {"mass": float(params.mass), "g": float(params.g), "K_T": float(params.K_T),
-                    "thrust_dev": float(limits.thrust_dev),
-                    "angle_ref": [float(v) for v in limits.angle_ref],
-                    "u_T_bound": float(limits.thrust_dev / (params.mass * params.K_T))},
-    }
+                    "thrust_dev": float(QuadrotorLimits().thrust_dev),
+                    "angle_ref": [float(v) for v in sc.angle_limits],
+                    "u_T_bound": float(QuadrotorLimits().thrust_dev
+                                       / (params.mass * params.K_T))},
+    }  # fmt: skip

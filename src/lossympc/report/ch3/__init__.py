@@ -25,7 +25,7 @@ from ..progress import quiet
 from .claims import judge
 from .experiments import FULL, QUICK, THESIS_K, Ch3Config, run_experiments
 from .render import draw, write_section
-from .tables import run_row
+from .tables import reading_row, run_row
 
 __all__ = ["FULL", "QUICK", "THESIS_K", "Ch3Config", "run_ch3"]
 
@@ -64,7 +64,10 @@ def run_ch3(out_dir: str | Path, report: Report, cfg: Ch3Config = FULL, *,
                    for k, v in cfg.__dict__.items()},  # fmt: skip
         "regulation": [run_row(r) for r in ev.of("regulation")],
         "tracking": [run_row(r) for r in ev.runs if r.case in ("tracking", "diagnostic")],
+        "readings": [reading_row(r) for r in ev.runs if ":" in r.case],
         "bisection": ev.bisection,
+        "bisection_thrust": ev.bisection_thrust,
+        "design_limits": ev.design_limits,
         "gains": ev.gains,
         "parameters": ev.params,
         "claims": [{"claim": c.claim, "verdict": c.verdict, "ours": c.ours,

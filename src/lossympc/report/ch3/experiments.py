@@ -28,6 +28,20 @@ THESIS_K = (-5.0333, -5.1343, 5.0333, 5.1343, -1.4141, -1.4563)
 REGULATION = "thesis-ch3-regulation"
 TRACKING = "thesis-ch3-tracking"
 
+# The readings of the thesis that change a verdict (issue 9), as scenario overrides.
+#: T̄d as a thrust force in N along z_B (W = B_z T̄d / (m K_T)); the tube's Z to ε = 1e-4,
+#: at which the design exists at 1.9 (at ε = 1e-3 it stops at ≈ 1.86).
+THRUST = ("wind.entry=thrust", "control.tube_eps=1e-4")
+#: The staircase reference for the inner loop (the outer loop's samples held).
+HOLD = ("inner.reference=hold",)
+#: The thesis' small-angle kinematics (3.10), q' = ω: no Euler singularity.
+SMALL_ANGLE = ("plant.kinematics=small-angle",)
+
+
+def lyapunov_gain(g: float) -> tuple[str, ...]:
+    """Lyapunov MPC with λ_p = c_p = ``g`` (1/s)."""
+    return (f"control.lambda_p={g!r}", f"control.c_p={g!r}")
+
 
 @dataclass(frozen=True)
 class Ch3Config:
@@ -47,11 +61,20 @@ class Ch3Config:
     overrides: tuple[str, ...] = ()  # extra --set overrides for every run (e.g. control.N=10)
     dpi: int = 90
     steady_wind_duration: float | None = None  # s; None: no steady-wind section (issue 14)
+    # the thesis' readings (issue 9): claims judged under our default and under them
+    readings: bool = True
+    thrust_bounds: tuple[float, ...] = (0.005, 0.5, 1.9)  # regulation under THRUST, per scheme
+    lyapunov_gain: float = 2.0  # λ_p = c_p of the ratio-20 reading
+    lyapunov_seeds: tuple[int, ...] = (0, 1, 2)  # wind seeds of the λ_p = c_p runs
+    lyapunov_ratios: tuple[int, ...] | None = None  # of the λ_p = c_p runs; None: all
+    hold_ratios: tuple[int, ...] = (3, 5)  # tracking under HOLD, every scheme
+    design_limit_tol: float = 1e-3  # bracket of the design-only bisections
 
 
 FULL = Ch3Config(steady_wind_duration=10.0)
 QUICK = Ch3Config(regulation_duration=5.0, tracking_duration=15.0, bisect_tol=0.16,
-                  diagnostic_duration=5.0, steady_wind_duration=5.0)  # fmt: skip
+                  diagnostic_duration=5.0, steady_wind_duration=5.0,
+                  lyapunov_ratios=(5, 20))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -113,6 +136,11 @@ class Evidence:
     gains: dict[str, Any]
     params: dict[str, Any]
     timings: dict[str, float] = field(default_factory=dict)
+    #: the flight bisection under :data:`THRUST` (empty without readings)
+    bisection_thrust: dict[str, Any] = field(default_factory=dict)
+    #: design-only limits of T̄d per (reading, ε)
+    #: (:func:`~lossympc.sim.ch3_experiments.design_wind_limits`)
+    design_limits: list[dict[str, Any]] = field(default_factory=list)
 
     def find(
         self, case: str, scheme: str, *, bound: float | None = None,
@@ -141,6 +169,34 @@ def plan(cfg: Ch3Config) -> list[Experiment]:
     if cfg.diagnostics and "tube" in cfg.schemes and 1 in cfg.tracking_ratios:
         exps.append(Experiment("diagnostic", "tube", 0.5, 1, cfg.diagnostic_duration,
                                ("simulation.attitude=perfect",)))  # fmt: skip
+    return exps + (reading_plan(cfg) if cfg.readings else [])
+
+
+def reading_plan(cfg: Ch3Config) -> list[Experiment]:
+    """The flights of the thesis' readings: regulation under :data:`THRUST` per bound and
+    scheme; Lyapunov MPC per ratio and seed with λ_p = c_p = ``cfg.lyapunov_gain`` and, at
+    ratio 20, with the default gains per seed; every scheme under :data:`HOLD` at
+    ``cfg.hold_ratios``; the tube at ratio 1 under :data:`SMALL_ANGLE`; the tube at ratio 3
+    under :data:`THRUST`."""
+    T = cfg.tracking_duration
+    exps = [Experiment("regulation:thrust", s, b, 1, cfg.regulation_duration, THRUST,
+                       REGULATION) for b in cfg.thrust_bounds for s in cfg.schemes]  # fmt: skip
+    if "lyapunov" in cfg.schemes:
+        for seed in cfg.lyapunov_seeds:
+            w = (f"wind.seed={seed}",)
+            exps += [Experiment("tracking:lyapunov-gain", "lyapunov", 0.5, r, T,
+                                lyapunov_gain(cfg.lyapunov_gain) + w)
+                     for r in cfg.tracking_ratios
+                     if cfg.lyapunov_ratios is None or r in cfg.lyapunov_ratios]  # fmt: skip
+            if 20 in cfg.tracking_ratios:
+                exps.append(Experiment("tracking:seeds", "lyapunov", 0.5, 20, T, w))
+    exps += [Experiment("tracking:hold", s, 0.5, r, T, HOLD)
+             for r in cfg.hold_ratios for s in cfg.schemes]  # fmt: skip
+    if "tube" in cfg.schemes:
+        if 1 in cfg.tracking_ratios:
+            exps.append(Experiment("tracking:small-angle", "tube", 0.5, 1, T, SMALL_ANGLE))
+        if 3 in cfg.tracking_ratios:
+            exps.append(Experiment("tracking:thrust", "tube", 0.5, 3, T, THRUST))
     return exps
 
 
@@ -172,5 +228,20 @@ def run_experiments(cfg: Ch3Config, log: Callable[[str], None]) -> Evidence:
     runs += [fly(e, cfg) for e in exps if e.case in ("tracking", "diagnostic")]
     timings["tracking"] = time.perf_counter() - t0
     log("tracking flights done")
-    return Evidence(cfg, runs, bis, lib.tube_gain_analysis(THESIS_K),
-                    lib.loop_parameters(TRACKING, cfg.overrides), timings)  # fmt: skip
+    ev = Evidence(cfg, runs, bis, lib.tube_gain_analysis(THESIS_K),
+                  lib.loop_parameters(TRACKING, cfg.overrides), timings)  # fmt: skip
+    if cfg.readings:
+        t0 = time.perf_counter()
+        ev.runs += [fly(e, cfg) for e in exps if ":" in e.case]
+        if "tube" in cfg.schemes:
+            ev.bisection_thrust = lib.bisect_tube_wind_bound(
+                *cfg.bisect_range, tol=cfg.bisect_tol,
+                duration=cfg.bisect_duration or cfg.regulation_duration,
+                overrides=(*cfg.overrides, *THRUST))  # fmt: skip
+            ev.design_limits = lib.design_wind_limits(
+                (("inputs", None), ("thrust", None), ("thrust", 1e-4)),
+                tol=cfg.design_limit_tol, overrides=cfg.overrides)  # fmt: skip
+        timings["readings"] = time.perf_counter() - t0
+        log(f"the thesis' readings: {sum(':' in e.case for e in exps)} flights and the "
+            "wind-bound limits done")  # fmt: skip
+    return ev

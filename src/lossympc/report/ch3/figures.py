@@ -11,8 +11,8 @@ from typing import Any
 
 from .experiments import Run
 
-__all__ = ["COLOR", "LABEL", "REG_FIGS", "TRACK_FIGS", "fig_regulation", "fig_tracking",
-           "why_blank"]  # fmt: skip
+__all__ = ["COLOR", "LABEL", "REG_FIGS", "TRACK_FIGS", "fig_ratio1_mechanism",
+           "fig_regulation", "fig_tracking", "why_blank"]  # fmt: skip
 
 LABEL = {"nominal": "conventional", "tube": "tube", "lyapunov": "Lyapunov"}
 COLOR = {"nominal": "tab:blue", "tube": "tab:red", "lyapunov": "tab:green"}
@@ -57,7 +57,10 @@ def why_blank(runs: list[Run]) -> str:
     return (" " + "; ".join(notes) + ".") if notes else ""
 
 
-def fig_regulation(bound: float, runs: list[Run], out: Path, plt: Any, dpi: int) -> str:
+def fig_regulation(bound: float, runs: list[Run], out: Path, plt: Any, dpi: int,
+                   reading: str = "") -> str:  # fmt: skip
+    """Position per axis of the regulation ``runs`` at ``bound`` (one curve per scheme);
+    ``reading``: a short name of the thesis' reading flown (title and file suffix)."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for run in runs:
         if not run.ok:
@@ -76,13 +79,17 @@ def fig_regulation(bound: float, runs: list[Run], out: Path, plt: Any, dpi: int)
     axes[-1].set_xlabel("t (s)")
     num = REG_FIGS.get(bound)
     title = f"Fig. {num}: " if num else ""
-    axes[0].set_title(f"{title}translational motion, regulation, T̄d = {bound:g}")
+    extra = f", {reading}" if reading else ""
+    axes[0].set_title(f"{title}translational motion, regulation, T̄d = {bound:g}{extra}")
     tag = num.replace(".", "_") if num else f"bound{bound:g}"
-    return _save(fig, out, f"ch3_fig{tag}_regulation.png", plt, dpi)
+    suffix = "_" + "".join(c if c.isalnum() else "_" for c in reading) if reading else ""
+    return _save(fig, out, f"ch3_fig{tag}_regulation{suffix}.png", plt, dpi)
 
 
 def fig_tracking(ratio: int, runs: list[Run], out: Path, plt: Any, dpi: int,
-                  rotational: bool) -> str:  # fmt: skip
+                 rotational: bool) -> str:  # fmt: skip
+    """Per scheme (columns), position or Euler angles (rows) of the tracking ``runs`` at
+    ``ratio`` beside their references."""
     fig, axes = plt.subplots(3, len(runs), figsize=(4.2 * len(runs), 7.5), sharex=True,
                              squeeze=False)  # fmt: skip
     for j, run in enumerate(runs):
@@ -118,3 +125,28 @@ def fig_tracking(ratio: int, runs: list[Run], out: Path, plt: Any, dpi: int,
     tag = num.replace(".", "_") if num else f"ratio{ratio}_{kind}"
     return _save(fig, out, f"ch3_fig{tag}_{kind}.png", plt, dpi)
 
+
+
+def fig_ratio1_mechanism(runs: list[tuple[str, Run]], out: Path, plt: Any, dpi: int,
+                         span: float = 3.0) -> str:  # fmt: skip
+    """Tube MPC at ratio 1: pitch reference θʳ and pitch θ over the first ``span`` s for
+    each ``(label, run)`` (exact and small-angle kinematics), with the 2 rad reference limit
+    and the Euler singularity π/2 — saturation, then the singularity."""
+    fig, axes = plt.subplots(1, len(runs), figsize=(6 * len(runs), 3.8), squeeze=False)
+    for ax, (label, run) in zip(axes[0], runs, strict=True):
+        ax.set_title(f"tube, ratio 1, {label}", fontsize=10)
+        if run.ok:
+            t = run.ds["t"].values
+            sel = t <= span
+            ax.plot(t[sel], run.ds["euler_ref"].values[sel, 1], color="0.3", ls=":",
+                    label="θʳ (outer loop)")  # fmt: skip
+            ax.plot(t[sel], run.ds["euler"].values[sel, 1], color=COLOR["tube"], label="θ")
+            _mark(ax, run)
+        for v, style, name in ((2.0, "--", "|θʳ| limit 2 rad"),
+                               (math.pi / 2, "-.", "π/2 (singularity)")):  # fmt: skip
+            ax.axhline(v, color="0.5", ls=style, lw=0.8, label=name)
+            ax.axhline(-v, color="0.5", ls=style, lw=0.8)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("pitch (rad)")
+        ax.legend(fontsize=7, loc="lower right")
+    return _save(fig, out, "ch3_ratio1_mechanism.png", plt, dpi)

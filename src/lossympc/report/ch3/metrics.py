@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-__all__ = ["flight_metrics", "fluctuation", "late_rms", "settle_time", "windows"]
+__all__ = ["final_error", "flight_metrics", "fluctuation", "last_infeasible_time", "late_rms",
+           "settle_time", "windows"]  # fmt: skip
 
 
 def _ok(ds: xr.Dataset) -> np.ndarray:
@@ -65,11 +66,27 @@ def fluctuation(ds: xr.Dataset, window: tuple[float, float]) -> float:
     return float(np.ptp(dev[sel], axis=0).max()) if sel.sum() > 1 else math.nan
 
 
+def last_infeasible_time(ds: xr.Dataset) -> float:
+    """Time (s) of the last infeasible outer solve (NaN: every solve feasible)."""
+    bad = ds["outer_update"].values & ~ds["feasible"].values & _ok(ds)
+    return float(ds["t"].values[bad][-1]) if bad.any() else math.nan
+
+
+def final_error(ds: xr.Dataset, span: float = 1.0) -> float:
+    """Mean ``||p - p^r||`` (m) over the last ``span`` s flown (NaN when nothing was)."""
+    t, ok = ds["t"].values, _ok(ds)
+    if not ok.any():
+        return math.nan
+    sel = ok & (t >= t[ok][-1] - span + 1e-9)
+    return float(np.linalg.norm(ds["p"].values[sel] - ds["p_ref"].values[sel], axis=1).mean())
+
+
 def flight_metrics(ds: xr.Dataset) -> dict[str, float]:
     """Every derived number the chapter 3 tables and claims read from one flight:
     ``settle_time``, ``late_rms_{xy,z,vxy,vz}``, ``fluct_early``/``fluct_late``
     (:func:`windows`), ``fluct_from_1s`` (1 s to ``min(10, T)``), ``yaw_max``,
-    ``rms_after_5s`` and ``max_ref_angle_0.2s`` (largest |φʳ|, |θʳ| in the first 0.2 s)."""
+    ``rms_after_5s``, ``max_ref_angle_0.2s`` (largest |φʳ|, |θʳ| in the first 0.2 s),
+    ``last_infeasible_time`` and ``final_error`` (mean ‖p − pʳ‖ over the last second)."""
     t, ok = ds["t"].values, _ok(ds)
     err = ds["p"].values - ds["p_ref"].values
     T = float(ds.attrs["duration"])
@@ -86,4 +103,6 @@ def flight_metrics(ds: xr.Dataset) -> dict[str, float]:
     first = ok & (t < 0.2)
     out["max_ref_angle_0.2s"] = (float(np.max(np.abs(ds["euler_ref"].values[first, :2])))
                                  if first.any() else math.nan)  # fmt: skip
+    out["last_infeasible_time"] = last_infeasible_time(ds)
+    out["final_error"] = final_error(ds)
     return out

@@ -9,8 +9,15 @@ import numpy as np
 
 from ..html import Claim, Report
 from .experiments import Evidence
-from .figures import REG_FIGS, TRACK_FIGS, fig_regulation, fig_tracking, why_blank
-from .tables import gain_rows, parameter_rows, run_row
+from .figures import (
+    REG_FIGS,
+    TRACK_FIGS,
+    fig_ratio1_mechanism,
+    fig_regulation,
+    fig_tracking,
+    why_blank,
+)
+from .tables import design_limit_rows, gain_rows, parameter_rows, reading_row, run_row
 
 __all__ = ["Figures", "draw", "write_section"]
 
@@ -31,7 +38,18 @@ def draw(ev: Evidence, out: Path, plt: Any) -> Figures:
         group = [r for r in ev.of("tracking") if r.ratio == ratio]
         trk.append((ratio, fig_tracking(ratio, group, out, plt, cfg.dpi, False),
                     fig_tracking(ratio, group, out, plt, cfg.dpi, True), why_blank(group)))
-    return {"regulation": reg, "tracking": trk}
+    thrust = []
+    for b in cfg.thrust_bounds if ev.of("regulation:thrust") else ():
+        group = [r for r in ev.of("regulation:thrust") if r.bound == b]
+        thrust.append((b, fig_regulation(b, group, out, plt, cfg.dpi, "thrust reading"),
+                       why_blank(group)))  # fmt: skip
+    mech = []
+    t1, small = ev.find("tracking", "tube", ratio=1), ev.find("tracking:small-angle", "tube")
+    if t1 is not None and small is not None:
+        mech.append((fig_ratio1_mechanism([("exact Euler kinematics (ours)", t1),
+                                           ("small-angle kinematics (3.10)", small)],
+                                          out, plt, cfg.dpi),))  # fmt: skip
+    return {"regulation": reg, "tracking": trk, "thrust": thrust, "mechanism": mech}
 
 
 def _gain_paragraph(gains: dict[str, Any]) -> str:
@@ -97,5 +115,48 @@ def write_section(ev: Evidence, figs: Figures, claims: list[Claim], report: Repo
     report.table([run_row(r) for r in ev.runs if r.case in ("tracking", "diagnostic")],
                  caption=f"tracking runs ({cfg.tracking_duration:g} s; T̄d = 0.5); fluctuation "
                  "windows early/late; the diagnostic row is not in the thesis")  # fmt: skip
+    if cfg.readings and any(":" in r.case for r in ev.runs):
+        _write_readings(ev, figs, report)
     report.heading("Claims of section 3.4", 3)
+    report.paragraph(
+        "Each claim is judged under our defaults and, where another reading of the thesis "
+        "changes the outcome, again under that reading, with the scenario key that makes the "
+        "difference (every reading is a `--set` away, e.g. `lossympc simulate "
+        "thesis-ch3-regulation --set control.scheme=tube --set wind.entry=thrust`).")
     report.claims(claims)
+
+
+def _write_readings(ev: Evidence, figs: Figures, report: Report) -> None:
+    cfg = ev.cfg
+    report.heading("The thesis' readings (issue 9)", 3)
+    report.paragraph(
+        "Where the thesis can be read another way, the same experiments are flown again under "
+        "that reading: T̄d as a thrust force in N along z_B (`wind.entry = thrust`, the tube "
+        "designed to ε = 1e-4: `control.tube_eps`), Lyapunov MPC with λ_p = c_p = "
+        f"{cfg.lyapunov_gain:g} (`control.lambda_p`, `control.c_p`) over wind seeds "
+        f"{', '.join(str(s) for s in cfg.lyapunov_seeds)}, the staircase reference for the "
+        "inner loop (`inner.reference = hold`) and the small-angle kinematics (3.10) "
+        "(`plant.kinematics = small-angle`). The claims table below shows both verdicts.")
+    if ev.design_limits:
+        report.table(design_limit_rows(ev.design_limits),
+                     caption="largest T̄d at which the tube design exists (Assumption 3), "
+                     "per reading of T̄d: design only, no flight")  # fmt: skip
+    if ev.bisection_thrust:
+        b = ev.bisection_thrust
+        report.paragraph(
+            f"Flights under the thrust reading (same definition as above): largest feasible "
+            f"{b['largest_feasible']:.4g}, smallest infeasible {b['smallest_infeasible']:.4g} "
+            f"(bisection to {b['tol']:g}).")
+        report.table(b["evaluations"], caption="bisection under the thrust reading, in order")
+    for b, rel, why in figs.get("thrust", []):
+        num = REG_FIGS.get(b)
+        report.figure(rel, f"{'Fig. ' + num + ' under the thrust reading — ' if num else ''}"
+                      f"regulation, T̄d = {b:g} N along z_B for all three schemes (the same "
+                      f"disturbance), perfect attitude.{why}")  # fmt: skip
+    for (rel,) in figs.get("mechanism", []):
+        report.figure(rel, "Ratio 1, tube MPC: the 1 m initial error saturates θʳ at Table "
+                      "3.2's 2 rad, beyond π/2; with the exact Euler kinematics the plant "
+                      "reaches the singularity, with the small-angle kinematics (3.10) it "
+                      "does not.")  # fmt: skip
+    report.table([reading_row(r) for r in ev.runs if ":" in r.case],
+                 caption="flights under the thesis' readings")

@@ -8,7 +8,7 @@ from typing import Any
 from .experiments import Evidence, Run
 from .figures import LABEL
 
-__all__ = ["gain_rows", "parameter_rows", "run_row", "short"]
+__all__ = ["design_limit_rows", "gain_rows", "parameter_rows", "reading_row", "run_row", "short"]
 
 
 def short(msg: str) -> str:
@@ -22,7 +22,8 @@ def _ms(v: float) -> float:
 
 def run_row(run: Run) -> dict[str, Any]:
     """One table row of ``run``: status, feasibility, errors, angles, solve times, wall."""
-    if run.case == "regulation":
+    reg = run.case.startswith("regulation")
+    if reg:
         head: dict[str, Any] = {"T̄d": run.bound}
     else:
         head = {"ratio": run.ratio, "outer period (s)": round(0.02 * run.ratio, 3)}
@@ -45,7 +46,7 @@ def run_row(run: Run) -> dict[str, Any]:
         "RMS ‖p−pʳ‖ (m)": g("rms_position_error"),
         "RMS t≥5 s (m)": g("rms_after_5s"),
     }
-    if run.case == "regulation":
+    if reg:
         row["settle 10 % (s)"] = g("settle_time")
         row["late RMS x,y (m)"] = g("late_rms_xy")
         row["late RMS z (m)"] = g("late_rms_z")
@@ -56,9 +57,11 @@ def run_row(run: Run) -> dict[str, Any]:
         "p-p θʳ (rad)": g("ref_angle_ptp_pitch"),
         "p-p ψʳ (rad)": g("ref_angle_ptp_yaw"),
     })  # fmt: skip
-    if run.case != "regulation":
+    if not reg:
         row["fluct. early (rad)"] = g("fluct_early")
         row["fluct. late (rad)"] = g("fluct_late")
+        row["fluct. 1-10 s (rad)"] = g("fluct_from_1s")
+        row["last infeasible (s)"] = g("last_infeasible_time")
     row.update({
         "solve median (ms)": _ms(g("solve_time_median")),
         "solve p95 (ms)": _ms(g("solve_time_p95")),
@@ -67,6 +70,22 @@ def run_row(run: Run) -> dict[str, Any]:
     })  # fmt: skip
     return row
 
+
+
+def reading_row(run: Run) -> dict[str, Any]:
+    """:func:`run_row` of a flight under a thesis' reading, led by its case and overrides."""
+    row = run_row(run)
+    head = {"reading": run.case.split(":", 1)[1], "overrides": ", ".join(run.exp.extra)}
+    return {**head, **row}
+
+
+def design_limit_rows(limits: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per reading of :func:`~lossympc.sim.ch3_experiments.design_wind_limits`."""
+    return [{"wind.entry": d["entry"], "ε (control.tube_eps)": f"{d['eps']:g}",
+             "design exists up to": round(d["largest_feasible"], 4),
+             "fails from": round(d["smallest_infeasible"], 4),
+             "designs tried": d["evaluations"], "seconds": d["seconds"]}
+            for d in limits]  # fmt: skip
 
 
 def parameter_rows(ev: Evidence) -> list[dict[str, str]]:
@@ -82,9 +101,15 @@ def parameter_rows(ev: Evidence) -> list[dict[str, str]]:
          "reachable from section 3.4's initial errors"},
         {"parameter": "tube gain K", "value": "dlqr(A, B, 10 I, 0.001 I) at the outer period",
          "why": "the thesis' z entries do not follow from its parameters (see 'Tube gain')"},
-        {"parameter": "tube disturbance set W", "value": "B [−T̄d, T̄d]³ (input channels)",
-         "why": "DESIGN.md: 'velocity changes by 0.0981' = 0.5 g 0.02"},
-        {"parameter": "mRPI tolerance", "value": "ε = 1e-3 (outer ε-approximation of Z)",
+        {"parameter": "tube disturbance set W (wind.entry)",
+         "value": ("B [−T̄d, T̄d]³ (input channels): wind.entry = inputs"
+                   if p["wind_entry"] == "inputs" else
+                   "B_z [−T̄d, T̄d]/(m K_T) (thrust force in N): wind.entry = thrust"),
+         "why": "DESIGN.md: 'velocity changes by 0.0981' = 0.5 g 0.02 reads it in every input "
+         "channel; '≈ 1.9' and 'mainly vertical' read it as a thrust force (both judged "
+         "below)"},
+        {"parameter": "mRPI tolerance (control.tube_eps)",
+         "value": f"ε = {p['tube_eps']:g} (outer ε-approximation of Z)",
          "why": "(3.25) is an infinite sum"},
         {"parameter": "wind realisation", "value": f"seed {reg_seed} (regulation), {p['seed']} "
          f"(tracking); {wind['n_sines']} sinusoids, ω ~ U{freq} rad/s, "
@@ -92,10 +117,16 @@ def parameter_rows(ev: Evidence) -> list[dict[str, str]]:
          "why": "the thesis draws them 'randomly' without distributions"},
         {"parameter": "wind matrices", "value": "M1 = [1], M2 = [1 1 1]ᵀ, M_lin = [1 1 1]ᵀ",
          "why": "(3.17) with the thesis' I_{1×1}, I_{3×1}"},
-        {"parameter": "attitude (SMC) gains", "value": f"λ_q = {smc['lam']}, "
-         f"c_q = {smc['c']}, k_q = {smc['k']} (Euler-rate frame, ramped reference)",
+        {"parameter": "attitude (SMC) gains ([inner])", "value": f"λ_q = {smc['lam']}, "
+         f"c_q = {smc['c']}, k_q = {smc['k']}, boundary {smc['boundary']:g} ({smc['frame']} "
+         f"frame); inner.reference = {p['reference_mode']}",
          "why": "not in the thesis; 2 % settling ≈ 0.22 s at 0.02 s"},
-        {"parameter": "Lyapunov MPC", "value": f"λ_p = {ly['lam_p']:g}, c_p = {ly['c_p']:g}, "
+        {"parameter": "kinematics (plant.kinematics)", "value": p["kinematics"],
+         "why": "the exact Euler rates (inverse of (3.6)); the thesis' (3.10) is small-angle"},
+        {"parameter": "reference angle limits (control.angle_limits)",
+         "value": f"{p['vehicle']['angle_ref']} rad", "why": "Table 3.2"},
+        {"parameter": "Lyapunov MPC (control.lambda_p, control.c_p)",
+         "value": f"λ_p = {ly['lam_p']:g}, c_p = {ly['c_p']:g}, "
          f"Q = {ly['Q']}, R_q = {ly['R_q']}, R_T = {ly['R_T']:g}, SQP",
          "why": "λ_p, c_p not in the thesis; weights as 3.4.1"},
         {"parameter": "on an infeasible solve", "value": "linear: rest of the last plan with "
