@@ -53,6 +53,9 @@ def test_report_has_every_figure_and_table(quick_report: Path) -> None:
     expected |= {f"ch3_fig3_{i}_regulation.png" for i in (2, 3, 4)}
     expected |= {f"ch3_fig3_{i}_translational.png" for i in (5, 7, 9, 11)}
     expected |= {f"ch3_fig3_{i}_rotational.png" for i in (6, 8, 10, 12)}
+    # the thesis' readings (issue 9): regulation with T̄d as a thrust force, ratio-1 mechanism
+    expected |= {f"ch3_fig3_{i}_regulation_thrust_reading.png" for i in (2, 3, 4)}
+    expected |= {"ch3_ratio1_mechanism.png"}
     assert expected <= names, sorted(expected - names)
     for heading in ("Chapter 2", "Chapter 3", "Campaigns, sweeps and risk"):
         assert f">{heading}" in page, heading
