@@ -18,6 +18,8 @@ from lossympc.report.ch3.metrics import (
     final_error,
     fluctuation,
     last_infeasible_time,
+    late_fluctuation,
+    late_rms,
     settle_time,
 )
 from lossympc.report.html import Claim, Report
@@ -59,6 +61,20 @@ def test_fluctuation_counts_only_its_window_and_outer_updates():
     assert fluctuation(ds, (1.0, 10.0)) == pytest.approx(0.2)
     assert fluctuation(ds, (0.0, 10.0)) == pytest.approx(1.5)  # the transient dominates
     assert math.isnan(fluctuation(ds, (5.0, 5.01)))  # fewer than two updates
+
+
+def test_late_fluctuation_ignores_a_slow_convergence_but_not_an_oscillation():
+    t = np.arange(0, 10, 0.02)
+    slow = np.outer(-0.1 * np.exp(-t / 3), [1.0, 1.0, 0.0])  # still converging after 5 s
+    wiggle = np.outer(0.01 * np.sin(2 * np.pi * 5 * t), [0.0, 0.0, 1.0])  # 5 Hz in z
+    ds = _ds(t, np.zeros((len(t), 3)))
+    ds["v"] = (("k", "axis"), slow + wiggle)
+    ds["v_ref"] = (("k", "axis"), np.zeros((len(t), 3)))
+    assert late_rms(ds, "v", [0, 1]) > 0.01  # the convergence shows in the RMS ...
+    assert late_fluctuation(ds, [0, 1]) < 1e-4  # ... not in the fluctuation
+    assert late_fluctuation(ds, [2]) == pytest.approx(0.01 / math.sqrt(2), rel=0.02)
+    ds["p"][-30:] = np.nan  # diverged before the end: those windows do not count
+    assert late_fluctuation(ds, [2]) == pytest.approx(0.01 / math.sqrt(2), rel=0.02)
 
 
 def test_last_infeasible_time_and_final_error():
@@ -153,11 +169,11 @@ def test_tube_limit_verdict_per_reading():
 
 
 def test_regulation_claims_take_the_thrust_reading_only_where_flown():
-    base = [_run("regulation", s, bound=0.5, late_rms_vz=0.003, late_rms_vxy=0.04)
+    base = [_run("regulation", s, bound=0.5, late_fluct_vz=0.003, late_fluct_vxy=0.04)
             for s in C.SCHEMES]  # fmt: skip
     (c,) = C.vertical_disturbance(_ev(base))
     assert c.verdict == "disagree" and c.reading == ""
-    thrust = [_run("regulation:thrust", s, bound=0.5, late_rms_vz=0.01, late_rms_vxy=0.001)
+    thrust = [_run("regulation:thrust", s, bound=0.5, late_fluct_vz=0.01, late_fluct_vxy=0.001)
               for s in C.SCHEMES]  # fmt: skip
     (c,) = C.vertical_disturbance(_ev(base + thrust))
     assert (c.verdict, c.reading_verdict) == ("disagree", "agree")

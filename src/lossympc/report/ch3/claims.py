@@ -132,14 +132,16 @@ def lyapunov_fluctuates(ev: Evidence) -> list[Claim]:
               if r is not None and r.ok]  # fmt: skip
         if not any(r.scheme == "lyapunov" for r in rs):
             return None
-        late = {r.scheme: math.hypot(r.get("late_rms_vxy"), r.get("late_rms_vz")) for r in rs}
-        return ("late-phase (t ≥ T/2) RMS velocity: " + ", ".join(
+        late = {r.scheme: math.hypot(r.get("late_fluct_vxy"), r.get("late_fluct_vz"))
+                for r in rs}  # fmt: skip
+        return ("late-phase (t ≥ T/2) velocity fluctuation: " + ", ".join(
             f"{LABEL[s]} {f(v, ' m/s')}" for s, v in late.items()),
             "agree" if max(late, key=late.get) == "lyapunov" else "disagree")
 
     return _both(ev, measure, "T̄d = 0.005: Lyapunov MPC's response shows fluctuations "
                  "(sliding surface)", "visible fluctuations around the sliding surface",
-                 "Lyapunov's plant (3.11) takes the wind as a force along the thrust; the "
+                 "fluctuation as in the next rows; Lyapunov's plant (3.11) takes the wind as "
+                 "a force along the thrust; the "
                  "linear plant takes it in all three input channels by default, along z_B "
                  "under the thrust reading")  # fmt: skip
 
@@ -153,17 +155,19 @@ def vertical_disturbance(ev: Evidence) -> list[Claim]:
                   if r is not None and r.ok]  # fmt: skip
             if not rb:
                 return None
-            zbig = [r for r in rb if r.get("late_rms_vz") > r.get("late_rms_vxy")]
-            return ("late-phase RMS velocity vz / (vx, vy): " + ", ".join(
-                f"{LABEL[r.scheme]} {f(r.get('late_rms_vz'))} / {f(r.get('late_rms_vxy'))} "
-                "m/s" for r in rb),
+            zbig = [r for r in rb if r.get("late_fluct_vz") > r.get("late_fluct_vxy")]
+            return ("late-phase velocity fluctuation vz / (vx, vy): " + ", ".join(
+                f"{LABEL[r.scheme]} {f(r.get('late_fluct_vz'))} / "
+                f"{f(r.get('late_fluct_vxy'))} m/s" for r in rb),
                 "agree" if len(zbig) == len(rb) else "partial" if zbig else "disagree")
 
         out += _both(
             ev, measure,
             f"T̄d = {b:g}: the disturbance shows mainly in the vertical motion (Fig. {fig})",
             "larger (constant) fluctuations in z than in x, y",
-            "by default our linear plant takes d in B's three input channels: x, y see g·d "
+            "fluctuation: RMS over t ≥ T/2 of v minus its centred 1 s moving average (a "
+            "convergence still under way does not count); by default our linear plant takes "
+            "d in B's three input channels: x, y see g·d "
             f"per rad, z only K_T·d = {v['K_T']:g}·d, so x, y are disturbed "
             f"{v['g'] / v['K_T']:.0f}× more; on (3.11) (Lyapunov) the force acts along the "
             "thrust, i.e. vertically — as it does on every plant under the thrust reading")

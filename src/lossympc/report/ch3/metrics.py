@@ -4,6 +4,9 @@
 * *settling time*: the time after which ``||p - p^r||`` stays within 10 % of its initial
   value (NaN when it never does or the run diverged).
 * *late RMS*: RMS of the position / velocity error per axis group over ``t >= T/2``.
+* *late velocity fluctuation*: the same for the velocity minus its centred 1 s moving
+  average, so a slow convergence that is still under way (conventional MPC) does not count
+  as fluctuation; only samples whose whole window was flown count.
 * *reference-angle fluctuation*: peak-to-peak, over outer updates in a window, of the
   reference roll/pitch minus the feed-forward attitude ``euler_ff`` that produces the
   reference acceleration of (3.41) (so the circle's own, smooth attitude does not count);
@@ -18,8 +21,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-__all__ = ["final_error", "flight_metrics", "fluctuation", "last_infeasible_time", "late_rms",
-           "settle_time", "windows"]  # fmt: skip
+__all__ = ["final_error", "flight_metrics", "fluctuation", "last_infeasible_time",
+           "late_fluctuation", "late_rms", "settle_time", "windows"]  # fmt: skip
 
 
 def _ok(ds: xr.Dataset) -> np.ndarray:
@@ -49,6 +52,27 @@ def late_rms(ds: xr.Dataset, var: str, cols: list[int]) -> float:
     late = ok & (t >= float(ds.attrs["duration"]) / 2)
     e = (ds[var].values - ds[f"{var}_ref"].values)[late][:, cols]
     return float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+
+
+def late_fluctuation(ds: xr.Dataset, cols: list[int], span: float = 1.0) -> float:
+    """RMS (m/s) over ``t >= T/2`` and the axes ``cols`` of ``v`` minus its centred
+    moving average over ``span`` s (odd number of samples); NaN when no sample qualifies."""
+    t, ok = ds["t"].values, _ok(ds)
+    n = len(t)
+    dt = float(t[1] - t[0]) if n > 1 else math.nan
+    w = int(round(span / dt)) // 2 * 2 + 1 if n > 1 else 0
+    if not 1 < w <= n:
+        return math.nan
+    v = ds["v"].values[:, cols]
+    kernel = np.ones(w) / w
+    trend = np.stack([np.convolve(v[:, j], kernel, mode="same") for j in range(v.shape[1])], 1)
+    h = w // 2
+    inside = np.zeros(n, bool)
+    inside[h:n - h] = True
+    window_ok = np.convolve(ok.astype(float), np.ones(w), mode="same") == w  # all flown
+    sel = inside & window_ok & (t >= float(ds.attrs["duration"]) / 2)
+    dev = (v - trend)[sel]
+    return float(np.sqrt(np.mean(dev**2))) if dev.size else math.nan
 
 
 def windows(T: float) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -83,10 +107,11 @@ def final_error(ds: xr.Dataset, span: float = 1.0) -> float:
 
 def flight_metrics(ds: xr.Dataset) -> dict[str, float]:
     """Every derived number the chapter 3 tables and claims read from one flight:
-    ``settle_time``, ``late_rms_{xy,z,vxy,vz}``, ``fluct_early``/``fluct_late``
-    (:func:`windows`), ``fluct_from_1s`` (1 s to ``min(10, T)``), ``yaw_max``,
-    ``rms_after_5s``, ``max_ref_angle_0.2s`` (largest |φʳ|, |θʳ| in the first 0.2 s),
-    ``last_infeasible_time`` and ``final_error`` (mean ‖p − pʳ‖ over the last second)."""
+    ``settle_time``, ``late_rms_{xy,z,vxy,vz}``, ``late_fluct_{vxy,vz}``,
+    ``fluct_early``/``fluct_late`` (:func:`windows`), ``fluct_from_1s`` (1 s to
+    ``min(10, T)``), ``yaw_max``, ``rms_after_5s``, ``max_ref_angle_0.2s`` (largest |φʳ|,
+    |θʳ| in the first 0.2 s), ``last_infeasible_time`` and ``final_error`` (mean ‖p − pʳ‖
+    over the last second)."""
     t, ok = ds["t"].values, _ok(ds)
     err = ds["p"].values - ds["p_ref"].values
     T = float(ds.attrs["duration"])
@@ -94,6 +119,7 @@ def flight_metrics(ds: xr.Dataset) -> dict[str, float]:
     for name, cols in (("xy", [0, 1]), ("z", [2])):
         out[f"late_rms_{name}"] = late_rms(ds, "p", cols)
         out[f"late_rms_v{name}"] = late_rms(ds, "v", cols)
+        out[f"late_fluct_v{name}"] = late_fluctuation(ds, cols)
     early, late = windows(T)
     out["fluct_early"] = fluctuation(ds, early)
     out["fluct_late"] = fluctuation(ds, late)

@@ -52,6 +52,8 @@ def run_row(run: Run) -> dict[str, Any]:
         row["late RMS z (m)"] = g("late_rms_z")
         row["late RMS vx,vy (m/s)"] = g("late_rms_vxy")
         row["late RMS vz (m/s)"] = g("late_rms_vz")
+        row["late fluct. vx,vy (m/s)"] = g("late_fluct_vxy")
+        row["late fluct. vz (m/s)"] = g("late_fluct_vz")
     row.update({
         "p-p φʳ (rad)": g("ref_angle_ptp_roll"),
         "p-p θʳ (rad)": g("ref_angle_ptp_pitch"),
