@@ -48,9 +48,11 @@ import numpy as np
 
 from lossympc.control.design import Design
 from lossympc.control.linear_mpc import LinearMPC
+from lossympc.control.tube_zonotope import ZonotopeTubeMPC
 from lossympc.errors import LossyMPCError
 from lossympc.estimation.observer import IntermittentObserver
 from lossympc.network.buffer import ActuatorBuffer, ControlPacket, Source
+from lossympc.sets.zonotope import Zonotope
 
 __all__ = [
     "CONTROLLERS",
@@ -112,20 +114,26 @@ class MPCController:
         self.output_feedback = observer is not None
         self.observer = observer
         self.feedback = bool(feedback)
-        self.mpc = LinearMPC(
-            A,
-            B,
-            Q,
-            R,
-            design.P if terminal_cost else None,
-            N,
-            design.X_bar,
-            design.U_bar,
-            design.X_f,
-            initial=initial,  # type: ignore[arg-type]
-            S=tube if initial == "tube" else None,
-            solver=solver,  # type: ignore[arg-type]
-        )
+        if initial == "tube" and isinstance(tube, Zonotope):  # x - x̄_0 = c + G ξ, lifted
+            self.mpc: Any = ZonotopeTubeMPC(
+                A, B, Q, R, design.P if terminal_cost else None, N, design.X_bar,
+                design.U_bar, design.X_f, tube, solver=solver,  # type: ignore[arg-type]
+            )
+        else:
+            self.mpc = LinearMPC(
+                A,
+                B,
+                Q,
+                R,
+                design.P if terminal_cost else None,
+                N,
+                design.X_bar,
+                design.U_bar,
+                design.X_f,
+                initial=initial,  # type: ignore[arg-type]
+                S=tube if initial == "tube" else None,
+                solver=solver,  # type: ignore[arg-type]
+            )
         # online state, preallocated
         self._xhat = np.zeros(n)
         self._y: np.ndarray | None = None

@@ -42,6 +42,7 @@ from ..sets.invariant import (
 from ..sets.polytope import Polytope
 from ..sets.support import LinearSum, support
 from ..sets.template import default_directions
+from ..sets.zonotope import Zonotope
 
 
 class DesignError(LossyMPCError, ValueError):
@@ -72,8 +73,9 @@ class Design:
     info: dict = field(default_factory=dict)
 
     @property
-    def tube(self) -> Polytope | None:
-        """The set bounding ``x̂ - x̄`` (S) or ``x - x̄`` (Z); None for nominal MPC."""
+    def tube(self) -> Polytope | Zonotope | None:
+        """The set bounding ``x̂ - x̄`` (S) or ``x - x̄`` (Z, a :class:`Zonotope` for
+        ``design_tube(z_form="zonotope")``); None for nominal MPC."""
         for key in ("S", "Z"):
             if key in self.sets:
                 return self.sets[key].set
@@ -86,7 +88,10 @@ class Design:
         """The sets-JSON contract: sets as {"A", "b"}, matrices as nested lists."""
         out: dict[str, Any] = {"scheme": self.scheme}
         for name, inv in self.sets.items():
-            out[name] = inv.set.to_dict()
+            if isinstance(inv.set, Zonotope):  # the zonotope tube Z: centre and generators
+                out[name] = {"c": inv.set.c.tolist(), "G": inv.set.G.tolist()}
+            else:
+                out[name] = inv.set.to_dict()
         out["X_bar"] = self.X_bar.to_dict()
         out["U_bar"] = self.U_bar.to_dict()
         out["X_f"] = self.sets["X_f"].set.to_dict() if "X_f" in self.sets else self.X_f.to_dict()
@@ -201,8 +206,14 @@ def ocp_feasible(
     """Is the OCP (2.33)-(2.38) feasible at ``x``? Returns (feasible, max slack).
 
     A single LP over ``(x̄_0, ū)`` maximizing the smallest constraint slack ``t``
-    (``t >= 0`` means feasible; its value tells how robustly).
+    (``t >= 0`` means feasible; its value tells how robustly). A :class:`Zonotope` tube is
+    handled by :func:`lossympc.control.tube_zonotope.ocp_feasible_zonotope` (membership
+    lifted onto its generators).
     """
+    if isinstance(tube, Zonotope):
+        from .tube_zonotope import ocp_feasible_zonotope
+
+        return ocp_feasible_zonotope(A, B, N, X_bar, U_bar, X_f, x, tube)
     n, m = B.shape
     nz = (n if tube is not None else 0) + N * m + 1
     rows, rhs = [], []
@@ -524,7 +535,8 @@ def _check_L(A: np.ndarray, C: np.ndarray, L: np.ndarray) -> None:
 
 # ---------------------------------------------------------- other schemes
 def design_tube(A, B, W, X, U, Q, R, N, *, K=None, x0=None, eps=1e-3,
-                gain_convention: str = "lossympc") -> Design:
+                gain_convention: str = "lossympc", z_form: str = "polytope",
+                rel_eps: float | None = None) -> Design:
     """Tube MPC (3.23)-(3.26): Z the ε-mRPI set of Φ_K, X̄ = X ⊖ Z, Ū = U ⊖ K Z.
 
     Parameters
@@ -548,11 +560,22 @@ def design_tube(A, B, W, X, U, Q, R, N, *, K=None, x0=None, eps=1e-3,
         Relative accuracy of the ε-mRPI outer approximation Z.
     gain_convention : str
         ``"lossympc"`` or ``"python-control"``.
+    z_form : str
+        ``"polytope"`` (default): Z an H-polytope (template directions plus the rows of X
+        and U K, tight in those directions). ``"zonotope"``: Z the certified zonotope of
+        :func:`lossympc.sets.zonotope_rpi.mrpi_zonotope` (W must be a zonotope), tight in
+        every direction; X̄, Ū use its exact support function and the tube OCP lifts
+        ``x - x̄_0 ∈ Z`` onto its generators
+        (:class:`lossympc.control.tube_zonotope.ZonotopeTubeMPC`).
+    rel_eps : float, optional
+        ``z_form="zonotope"`` only: relative accuracy of Z in every direction (e.g. 0.03);
+        fewer generators (a cheaper OCP) for a larger value.
 
     Returns
     -------
     Design
-        With sets Z and X_f, each certified by LP.
+        With sets Z and X_f, each certified by LP (Z's certificate is the generator-map
+        proof for the zonotope form); ``info["tube_set"]`` the form of Z.
 
     Raises
     ------
@@ -564,9 +587,18 @@ def design_tube(A, B, W, X, U, Q, R, N, *, K=None, x0=None, eps=1e-3,
     K = dlqr(A, B, Q, R)[0] if K is None else np.atleast_2d(np.asarray(K, float))
     _check_gains(A, B, None, K, None)
     n = A.shape[0]
-    extra = np.vstack([X.A, U.A @ K])
-    Z = mrpi(A + B @ K, W, eps, extra_directions=extra if n > 2 else None)
+    if z_form == "zonotope":
+        Z = mrpi(A + B @ K, W, eps, form="zonotope", rel_eps=rel_eps)
+    elif z_form == "polytope":
+        if rel_eps is not None:
+            raise DesignError("design_tube: rel_eps needs z_form='zonotope'; drop it")
+        extra = np.vstack([X.A, U.A @ K])
+        Z = mrpi(A + B @ K, W, eps, extra_directions=extra if n > 2 else None)
+    else:
+        raise DesignError(f"design_tube: z_form must be 'polytope' or 'zonotope', got {z_form!r}")
     info: dict[str, Any] = {"mrpi": Z.info}
+    if z_form == "zonotope":
+        info["tube_set"] = "zonotope"
     KZ = LinearSum([(K, Z.set)])
     info["tightening"] = _assumption3(X, U, {"Z": Z.set}, KZ, "Z")
     X_bar = tighten(X, Z.set)
