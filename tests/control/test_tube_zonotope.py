@@ -29,10 +29,14 @@ from lossympc.models.lti import dlqr  # noqa: E402
 from lossympc.network.buffer import Source  # noqa: E402
 from lossympc.sets import Polytope, Zonotope  # noqa: E402
 
+#: off-centre disturbance of the "4c" case: W = w0 + box(half), so Z has a centre c != 0
+W0 = np.array([0.004, -0.003, 0.002, 0.004])
 
-def system(n: int):
-    """(A, B, Q, R, W half-widths, X, U, x0) of the coupled 4- or 6-state example."""
-    if n == 4:
+
+def system(n):
+    """(A, B, Q, R, W half-widths, X, U, x0) of the coupled 4- or 6-state example ("4c":
+    the 4-state one with W centred at W0)."""
+    if n in (4, "4c"):
         A, B = two_masses()
         Q, R = np.eye(4), 0.01 * np.eye(1)
         half = np.full(4, 0.01)
@@ -55,8 +59,10 @@ _DESIGNS: dict[int, object] = {}
 def design(n: int, N: int = 15):
     if n not in _DESIGNS:
         A, B, Q, R, half, X, U, x0 = system(n)
-        _DESIGNS[n] = design_tube(A, B, Polytope.from_box(-half, half), X, U, Q, R, N,
-                                  x0=x0, z_form="zonotope", eps=1.0, rel_eps=0.04)
+        w0 = W0 if n == "4c" else 0.0
+        W = Polytope.from_box(w0 - half, w0 + half)
+        _DESIGNS[n] = design_tube(A, B, W, X, U, Q, R, N, x0=x0, z_form="zonotope", eps=1.0,
+                                  rel_eps=0.04)
     return _DESIGNS[n]
 
 
@@ -90,7 +96,7 @@ def test_zonotope_tube_design_certified_and_within_5_percent(n):
     assert "Z" in d.summary()
 
 
-@pytest.mark.parametrize("n", [4, 6])
+@pytest.mark.parametrize("n", [4, 6, "4c"])
 def test_zonotope_tube_closed_loop_extreme_disturbances(n):
     """50 steps with vertex disturbances (random, every 4th one the vertex along the
     current error): every OCP feasible, x - x̄_0 ∈ Z and the next error ``x+ - x̄_1`` ∈ Z
@@ -101,7 +107,8 @@ def test_zonotope_tube_closed_loop_extreme_disturbances(n):
     Z = d.tube
     ctrl = TubeController(d, Q, R)
     assert isinstance(ctrl.mpc, ZonotopeTubeMPC)
-    rng = np.random.default_rng(n)
+    rng = np.random.default_rng(len(x0) + (n == "4c"))
+    w0 = W0 if n == "4c" else 0.0
     ctrl.reset(x0)
     x = x0.copy()
     errs, nexts, active = [], [], 0
@@ -123,9 +130,9 @@ def test_zonotope_tube_closed_loop_extreme_disturbances(n):
         assert np.all(U.A @ u <= U.b + 1e-9) and np.all(X.A @ x <= X.b + 1e-9)
         if k % 4 == 3:  # push the error outwards along its own direction
             dvec = x - xbar0 - Z.c
-            w = np.sign(dvec + 1e-300) * half
+            w = w0 + np.sign(dvec + 1e-300) * half
         else:
-            w = rng.choice([-1.0, 1.0], size=n) * half
+            w = w0 + rng.choice([-1.0, 1.0], size=len(half)) * half
         x = A @ x + B @ u + w
         nexts.append(x - (A @ xbar0 + B @ pkt.ubar[0]))
     assert active >= 1
@@ -169,7 +176,7 @@ def reference_solve(d, Q, R, x):
             float(sol.value(cost)))
 
 
-@pytest.mark.parametrize("n", [4, 6])
+@pytest.mark.parametrize("n", [4, 6, "4c"])
 def test_lifted_qp_matches_a_direct_generic_solve(n):
     """On the design's x0 (constraints active), 0.9 x0 and a state near the
     origin: DAQP's regularized condensed QP gives the x̄_0, ū and cost of the IPOPT solve."""
