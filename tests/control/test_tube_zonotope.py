@@ -240,3 +240,19 @@ def test_z_form_errors():
     with pytest.raises(ControlError, match="reg must be positive"):
         ZonotopeTubeMPC(A, B, Q, R, None, 5, X, U, None, Zonotope(np.zeros(4), np.eye(4)),
                         reg=0.0)
+
+
+def test_simulate_refuses_a_zonotope_design_before_running(tmp_path):
+    """The results file stores sets as H-rows: ``simulate`` with a zonotope-Z design raises a
+    ResultsError naming Z before any episode runs, and writes nothing."""
+    from lossympc.scenarios.build import scenario_from_arrays
+    from lossympc.sim.linear import simulate
+    from lossympc.sim.results import ResultsError
+
+    A, B, Q, R, half, X, U, x0 = system(4)
+    sc = scenario_from_arrays(A, B, scheme="tube", W=Polytope.from_box(-half, half), X=X, U=U,
+                              Q=Q, R=R, N=15, x0=x0, steps=5)
+    out = tmp_path / "res"
+    with pytest.raises(ResultsError, match="set Z is a Zonotope"):
+        simulate(sc, design=design(4), out_dir=out)
+    assert not out.exists()
