@@ -15,6 +15,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -24,7 +25,7 @@ sys.path.insert(0, str(ROOT / "tests" / "sets"))
 
 from test_tube_zonotope import system  # noqa: E402
 
-from lossympc.control.controllers import TubeController  # noqa: E402
+from lossympc.control.controllers import make_controller  # noqa: E402
 from lossympc.control.design import design_tube  # noqa: E402
 from lossympc.network.buffer import Source  # noqa: E402
 from lossympc.sets import Polytope  # noqa: E402
@@ -39,7 +40,7 @@ def run(n: int, form: str, rel_eps: float | None, steps: int) -> dict:
     d = design_tube(A, B, W, X, U, Q, R, 15, x0=x0, **kw)
     t_design = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ctrl = TubeController(d, Q, R)
+    ctrl = make_controller(d, SimpleNamespace(Q=Q, R=R))
     t_setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     ctrl.reset(x0)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -21,10 +22,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sets"))
 from test_coupled_sets import random_dirs, two_masses  # noqa: E402
 from test_zonotope_rpi import check_tight, in_zonotope_lp, three_masses, zono_support  # noqa: E402
 
-from lossympc.control.controllers import TubeController  # noqa: E402
+from lossympc.control.controllers import ControllerError, TubeController, make_controller  # noqa: E402
 from lossympc.control.design import DesignError, design_tube, ocp_feasible  # noqa: E402
 from lossympc.control.qp import ControlError  # noqa: E402
-from lossympc.control.tube_zonotope import ZonotopeTubeMPC  # noqa: E402
+from lossympc.control.tube_zonotope import ZonotopeTubeController, ZonotopeTubeMPC  # noqa: E402
 from lossympc.models.lti import dlqr  # noqa: E402
 from lossympc.network.buffer import Source  # noqa: E402
 from lossympc.sets import Polytope, Zonotope  # noqa: E402
@@ -105,8 +106,10 @@ def test_zonotope_tube_closed_loop_extreme_disturbances(n):
     A, B, Q, R, half, X, U, x0 = system(n)
     d = design(n)
     Z = d.tube
-    ctrl = TubeController(d, Q, R)
-    assert isinstance(ctrl.mpc, ZonotopeTubeMPC)
+    ctrl = make_controller(d, SimpleNamespace(Q=Q, R=R))
+    assert isinstance(ctrl, ZonotopeTubeController) and isinstance(ctrl.mpc, ZonotopeTubeMPC)
+    with pytest.raises(ControllerError, match="zonotope"):
+        TubeController(d, Q, R)
     rng = np.random.default_rng(len(x0) + (n == "4c"))
     w0 = W0 if n == "4c" else 0.0
     ctrl.reset(x0)

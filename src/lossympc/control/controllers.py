@@ -48,11 +48,9 @@ import numpy as np
 
 from lossympc.control.design import Design
 from lossympc.control.linear_mpc import LinearMPC
-from lossympc.control.tube_zonotope import ZonotopeTubeMPC
 from lossympc.errors import LossyMPCError
 from lossympc.estimation.observer import IntermittentObserver
 from lossympc.network.buffer import ActuatorBuffer, ControlPacket, Source
-from lossympc.sets.zonotope import Zonotope
 
 __all__ = [
     "CONTROLLERS",
@@ -114,26 +112,20 @@ class MPCController:
         self.output_feedback = observer is not None
         self.observer = observer
         self.feedback = bool(feedback)
-        if initial == "tube" and isinstance(tube, Zonotope):  # x - x̄_0 = c + G ξ, lifted
-            self.mpc: Any = ZonotopeTubeMPC(
-                A, B, Q, R, design.P if terminal_cost else None, N, design.X_bar,
-                design.U_bar, design.X_f, tube, solver=solver,  # type: ignore[arg-type]
-            )
-        else:
-            self.mpc = LinearMPC(
-                A,
-                B,
-                Q,
-                R,
-                design.P if terminal_cost else None,
-                N,
-                design.X_bar,
-                design.U_bar,
-                design.X_f,
-                initial=initial,  # type: ignore[arg-type]
-                S=tube if initial == "tube" else None,
-                solver=solver,  # type: ignore[arg-type]
-            )
+        self.mpc = LinearMPC(
+            A,
+            B,
+            Q,
+            R,
+            design.P if terminal_cost else None,
+            N,
+            design.X_bar,
+            design.U_bar,
+            design.X_f,
+            initial=initial,  # type: ignore[arg-type]
+            S=tube if initial == "tube" else None,
+            solver=solver,  # type: ignore[arg-type]
+        )
         # online state, preallocated
         self._xhat = np.zeros(n)
         self._y: np.ndarray | None = None
@@ -282,6 +274,13 @@ class TubeController(MPCController):
     scheme = "tube"
 
     def __init__(self, design: Design, Q: np.ndarray, R: np.ndarray, **kw: Any) -> None:
+        from lossympc.sets.zonotope import Zonotope
+
+        if isinstance(_tube(design, "Z"), Zonotope):
+            raise ControllerError(
+                "this design's Z is a zonotope (design_tube(z_form='zonotope')): use"
+                " make_controller or lossympc.control.tube_zonotope.ZonotopeTubeController"
+            )
         super().__init__(
             design,
             Q,
@@ -362,11 +361,19 @@ def _observer(design: Design) -> IntermittentObserver:
 
 
 def make_controller(design: Design, scenario: Any, **kw: Any) -> MPCController:
-    """The controller of ``design.scheme`` with the scenario's weights ``Q``, ``R``.
+    """The controller of ``design.scheme`` with the scenario's weights ``Q``, ``R``
+    (a :class:`~lossympc.control.tube_zonotope.ZonotopeTubeController` for a tube design
+    whose Z is a zonotope).
 
     ``kw`` (e.g. ``solver="osqp"``) is passed to the controller.
     """
-    cls = CONTROLLERS.get(design.scheme)
+    from lossympc.sets.zonotope import Zonotope
+
+    cls: Any = CONTROLLERS.get(design.scheme)
+    if cls is TubeController and isinstance(_tube(design, "Z"), Zonotope):
+        from lossympc.control.tube_zonotope import ZonotopeTubeController
+
+        cls = ZonotopeTubeController  # x - x̄_0 ∈ Z lifted onto Z's generators
     if cls is None:
         raise ControllerError(
             f"no controller for scheme '{design.scheme}'; valid: {', '.join(CONTROLLERS)}"

@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from lossympc.control.linear_mpc import MPCSolution, _solution, _square, as_hrep
+from lossympc.control.linear_mpc import MPCSolution, _square, as_hrep
 from lossympc.control.qp import ControlError, ParametricQP, Solver
 from lossympc.sets.zonotope import Zonotope
 
-__all__ = ["ZonotopeTubeMPC"]
+__all__ = ["ZonotopeTubeController", "ZonotopeTubeMPC", "ocp_feasible_zonotope"]
 
 
 class ZonotopeTubeMPC:
@@ -197,12 +197,12 @@ class ZonotopeTubeMPC:
         z, status, iters, _ = self.qp.solve_fast(x)
         if z is None:
             self.xi.fill(np.nan)
-            return _solution(False, status, self._nan_u, self._nan_x,
-                             time.perf_counter() - t0, iters)
+            return MPCSolution(False, status, self._nan_u, self._nan_x,
+                               time.perf_counter() - t0, iters)
         xbar = (self._Ez @ z + self.qp.aux_value + self._off).reshape(self.N + 1, self.n)
         np.copyto(self.xi, z[: self.n_xi])
         ubar = z[self.n_xi :].reshape(self.N, self.m)
-        return _solution(True, status, ubar, xbar, time.perf_counter() - t0, iters)
+        return MPCSolution(True, status, ubar, xbar, time.perf_counter() - t0, iters)
 
 
 def ocp_feasible_zonotope(
@@ -261,3 +261,138 @@ def ocp_feasible_zonotope(
         return False, -np.inf
     t = float(res.x[-1])
     return t >= -1e-9, t
+
+
+class ZonotopeTubeController:
+    """Tube MPC (3.23)-(3.26) on a zonotope Z, state feedback: the closed-loop protocol of
+    :class:`lossympc.control.controllers.MPCController` (``reset``, ``step``, ``applied``,
+    ``make_buffer``, ``xhat``, ``xbar``, ``feasible``, ``status``, ``solve_time``,
+    ``iterations``, ``mpc``) around :class:`ZonotopeTubeMPC`.
+
+    ``u = ū_0 + K (x - x̄_0)`` (3.24); on an S-C loss the state is predicted,
+    ``x̂ = A x̂ + B u``; on a C-A loss the actuator applies the stored plan (2.25).
+    :func:`lossympc.control.controllers.make_controller` picks this class for a tube design
+    whose Z is a :class:`Zonotope` (``design_tube(z_form="zonotope")``).
+
+    Parameters
+    ----------
+    design : Design
+        A ``"tube"`` design with ``design.sets["Z"].set`` a Zonotope.
+    Q, R : (n, n), (m, m) arrays
+        Stage weights of the OCP (the design's P is the terminal weight).
+    solver : "daqp" or "osqp"; further keywords go to :class:`ZonotopeTubeMPC`.
+    """
+
+    scheme = "tube"
+
+    def __init__(self, design: Any, Q: np.ndarray, R: np.ndarray, *,
+                 solver: Solver = "daqp", **kw: Any) -> None:
+        Z = design.sets["Z"].set if "Z" in getattr(design, "sets", {}) else None
+        if design.scheme != "tube" or not isinstance(Z, Zonotope):
+            raise ControlError(
+                "ZonotopeTubeController needs a 'tube' design whose Z is a Zonotope (design_tube"
+                f"(..., z_form='zonotope')); got scheme {design.scheme!r} with Z {Z!r}"
+            )
+        A = np.asarray(design.A, dtype=float)
+        B = np.asarray(design.B, dtype=float)
+        K = np.atleast_2d(np.asarray(design.K, dtype=float))
+        n, m = B.shape
+        N = int(design.N)
+        self.design = design
+        self.n, self.m, self.N = n, m, N
+        self.A, self.B, self.K = A, B, K
+        self.Phi_K = A + B @ K
+        self.on_loss = "plan"
+        self.output_feedback = False
+        self.observer = None
+        self.feedback = True
+        self.mpc = ZonotopeTubeMPC(A, B, Q, R, design.P, N, design.X_bar, design.U_bar,
+                                   design.X_f, Z, solver=solver, **kw)
+        self._xhat = np.zeros(n)
+        self._plan_x = np.full((N + 1, n), np.nan)
+        self._cand_x = np.full((N + 1, n), np.nan)
+        self._xbar = np.full(n, np.nan)
+        self._cand_ok = False
+        self._p = -1
+        self.feasible = False
+        self.status = ""
+        self.solve_time = 0.0
+        self.iterations = 0
+
+    def make_buffer(self) -> Any:
+        """The actuator buffer for this controller (horizon N, gain K, plan on a loss)."""
+        from lossympc.network.buffer import ActuatorBuffer
+
+        return ActuatorBuffer.from_system(self.A, self.B, self.K, self.N, self.on_loss)
+
+    def reset(self, xhat0: np.ndarray) -> None:
+        """Start an episode from the state ``x̂_0`` (n,) (cold solver start, no plan)."""
+        xhat0 = np.asarray(xhat0, dtype=float)
+        if xhat0.shape != (self.n,):
+            raise ControlError(f"x̂0 must have shape ({self.n},); got {xhat0.shape}")
+        np.copyto(self._xhat, xhat0)
+        self.mpc.qp.reset()
+        self._cand_ok = False
+        self._p = -1
+        self._xbar.fill(np.nan)
+        self._plan_x.fill(np.nan)
+        self.feasible = False
+        self.status = ""
+        self.solve_time = 0.0
+        self.iterations = 0
+
+    @property
+    def xhat(self) -> np.ndarray:
+        """The state (or its prediction after an S-C loss) the current step uses (a view)."""
+        return self._xhat
+
+    @property
+    def xbar(self) -> np.ndarray:
+        """Nominal state of the active plan at the step last acknowledged (a view)."""
+        return self._xbar
+
+    def step(self, y: np.ndarray | None) -> Any:
+        """Solve the OCP at the received state ``y`` (n,) (None: lost, the prediction is
+        used); returns the C-A :class:`~lossympc.network.buffer.ControlPacket`, or None when
+        the OCP is infeasible or the solver failed (never raises on that)."""
+        from lossympc.network.buffer import ControlPacket
+
+        if y is not None:
+            np.copyto(self._xhat, y)
+        sol = self.mpc.solve(self._xhat)
+        self.feasible = sol.feasible
+        self.status = sol.status
+        self.solve_time = sol.solve_time
+        self.iterations = sol.iterations
+        if not sol.feasible:
+            self._cand_ok = False
+            return None
+        self._cand_ok = True
+        np.copyto(self._cand_x, sol.xbar)
+        u0 = sol.ubar[0] + self.K @ (self._xhat - sol.xbar[0])
+        return ControlPacket(u0, sol.ubar.copy(), sol.xbar[self.N].copy())
+
+    def applied(self, u: np.ndarray, source: Any) -> None:
+        """The actuator applied ``u`` (m,) from ``source`` (a ``Source``): update
+        :attr:`xbar` along the active plan and predict ``x̂_{k+1} = A x̂_k + B u``."""
+        from lossympc.network.buffer import Source
+
+        src = Source(source)
+        if src == Source.NEW:
+            self._cand_x, self._plan_x = self._plan_x, self._cand_x
+            self._p = 0
+            np.copyto(self._xbar, self._plan_x[0])
+        elif src in (Source.BUFFER, Source.TERMINAL):
+            self._p += 1
+            if self._p <= self.N:
+                np.copyto(self._xbar, self._plan_x[self._p])
+            else:
+                np.copyto(self._xbar, self.Phi_K @ self._xbar)
+        else:  # no plan applied (before the first packet)
+            if src == Source.ZERO:
+                self._p += 1
+            if self._cand_ok:
+                np.copyto(self._xbar, self._cand_x[0])
+            else:
+                self._xbar.fill(np.nan)
+        np.copyto(self._xhat, self.A @ self._xhat + self.B @ np.asarray(u, dtype=float))
