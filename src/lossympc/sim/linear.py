@@ -383,7 +383,7 @@ def simulate(
     SimulationError
         When ``check_x0`` finds the first OCP infeasible, or the arguments are invalid.
     """
-    from lossympc.sim.results import check_storable, episodes_dataset, summarize, write_results
+    from lossympc.sim.results import episodes_dataset, summarize, write_results
 
     episodes = _nonneg_int(episodes, "episodes")
     if episodes < 1:
@@ -393,6 +393,8 @@ def simulate(
         from lossympc.control.design import design_from_scenario
 
         design = design_from_scenario(scenario)
+    from lossympc.sim.results import check_storable
+
     check_storable(design)  # before any episode runs
     runner = EpisodeRunner(scenario, design, controller_factory)
     if check_x0:

@@ -157,6 +157,21 @@ class ResultsError(LossyMPCError, ValueError):
     """Results that cannot be written or read (message says which file and why)."""
 
 
+def check_storable(design: Any) -> None:
+    """Refuse a design whose sets the results file cannot hold (every set is stored as
+    H-rows ``{z : A z <= b}``): today the zonotope tube Z of
+    ``design_tube(z_form="zonotope")``. Raises :class:`ResultsError` naming the set."""
+    for key, inv in getattr(design, "sets", {}).items():
+        S = getattr(inv, "set", inv)
+        if not (hasattr(S, "A") and hasattr(S, "b")):
+            raise ResultsError(
+                f"the design's set {key} is a {type(S).__name__} without an H-representation;"
+                " the results file stores sets as {A z <= b}: simulate this design with the"
+                " controller directly (lossympc.control.controllers.make_controller), or design"
+                " with z_form='polytope'"
+            )
+
+
 def _xr() -> Any:
     import xarray as xr
 
@@ -265,24 +280,8 @@ def _limit_set(parts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
     return H, np.asarray(h)
 
 
-def check_storable(design: Any) -> None:
-    """Refuse a design whose sets the results file cannot hold (every set is stored as
-    H-rows ``{z : A z <= b}``): today the zonotope tube Z of
-    ``design_tube(z_form="zonotope")``. Raises :class:`ResultsError` naming the set."""
-    for key, inv in getattr(design, "sets", {}).items():
-        S = getattr(inv, "set", inv)
-        if not (hasattr(S, "A") and hasattr(S, "b")):
-            raise ResultsError(
-                f"the design's set {key} is a {type(S).__name__} without an H-representation;"
-                " the results file stores sets as {A z <= b}: simulate this design with the"
-                " controller directly (lossympc.control.controllers.TubeController), or design"
-                " with z_form='polytope'"
-            )
-
-
 def episodes_dataset(runs: Sequence[dict], scenario: Any, design: Any, seed: int) -> Any:
     """Stack episode dicts of :meth:`EpisodeRunner.run` into the ``episodes.nc`` dataset."""
-    check_storable(design)
     xr = _xr()
     if not runs:
         raise ResultsError("no episodes to store")
