@@ -418,6 +418,13 @@ class TubeController(MPCController):
     scheme = "tube"
 
     def __init__(self, design: Design, Q: np.ndarray, R: np.ndarray, **kw: Any) -> None:
+        from lossympc.sets.zonotope import Zonotope
+
+        if isinstance(_tube(design, "Z"), Zonotope):
+            raise ControllerError(
+                "this design's Z is a zonotope (design_tube(z_form='zonotope')): use"
+                " make_controller or lossympc.control.tube_zonotope.ZonotopeTubeController"
+            )
         super().__init__(
             design,
             Q,
@@ -498,11 +505,19 @@ def _observer(design: Design) -> IntermittentObserver:
 
 
 def make_controller(design: Design, scenario: Any, **kw: Any) -> MPCController:
-    """The controller of ``design.scheme`` with the scenario's weights ``Q``, ``R``.
+    """The controller of ``design.scheme`` with the scenario's weights ``Q``, ``R``
+    (a :class:`~lossympc.control.tube_zonotope.ZonotopeTubeController` for a tube design
+    whose Z is a zonotope).
 
     ``kw`` (e.g. ``solver="osqp"``) is passed to the controller.
     """
-    cls = CONTROLLERS.get(design.scheme)
+    from lossympc.sets.zonotope import Zonotope
+
+    cls: Any = CONTROLLERS.get(design.scheme)
+    if cls is TubeController and isinstance(_tube(design, "Z"), Zonotope):
+        from lossympc.control.tube_zonotope import ZonotopeTubeController
+
+        cls = ZonotopeTubeController  # x - x̄_0 ∈ Z lifted onto Z's generators
     if cls is None:
         raise ControllerError(
             f"no controller for scheme '{design.scheme}'; valid: {', '.join(CONTROLLERS)}"

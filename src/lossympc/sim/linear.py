@@ -472,6 +472,9 @@ def simulate(
         from lossympc.control.design import design_from_scenario
 
         design = design_from_scenario(scenario)
+    from lossympc.sim.results import check_storable
+
+    check_storable(design)  # before any episode runs
     runner = EpisodeRunner(scenario, design, controller_factory)
     if check_x0:
         check_initial_feasibility(runner)
