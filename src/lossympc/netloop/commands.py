@@ -37,6 +37,10 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="shared HMAC key (chmod 600); default: the LOSSYMPC_KEY variable")
     p.add_argument("--dt", type=float, default=None, metavar="S",
                    help=f"sampling period in s (default: system.dt if given, else {DEFAULT_DT})")
+    p.add_argument("--no-cache", dest="no_cache", action="store_true",
+                   help="design afresh and leave the design cache alone (default: reuse the "
+                   "design of the same scenario from the cache, as 'simulate' does; a "
+                   "restarted controller then re-joins without redoing the gain search)")
 
 
 def _link_args(p: argparse.ArgumentParser) -> None:
@@ -75,9 +79,10 @@ def _scenario_design(args: argparse.Namespace) -> tuple[Any, Any, float]:
         scenario.raw.get("system", {}).get("dt", DEFAULT_DT))
     if not dt > 0:
         raise LossyMPCError(f"--dt must be > 0; got {dt}")
-    from lossympc.control.design import design_from_scenario
+    from lossympc.control.design_cache import cached_design
 
-    return scenario, design_from_scenario(scenario), dt
+    found = cached_design(scenario, use_cache=not getattr(args, "no_cache", False))
+    return scenario, found.design, dt
 
 
 def _table(text: str | None, option: str) -> dict | None:
@@ -297,6 +302,9 @@ def _add_hil(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="results folder")
     p.add_argument("--dt", type=float, default=None, metavar="S",
                    help=f"sampling period in s (default: system.dt if given, else {DEFAULT_DT})")
+    p.add_argument("--no-cache", dest="no_cache", action="store_true",
+                   help="design afresh in the controller and the plant (default: both reuse the "
+                   "design cache, so a restarted controller re-joins without a gain search)")
     _link_args(p)
     p.add_argument("--kill-controller-at", type=float, default=None, metavar="S",
                    help="fault: SIGKILL the controller S seconds after the plant starts")

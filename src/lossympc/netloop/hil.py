@@ -81,6 +81,8 @@ def _scenario_args(args: argparse.Namespace) -> list[str]:
         out += ["--set", o]
     if args.dt is not None:
         out += ["--dt", repr(args.dt)]
+    if getattr(args, "no_cache", False):
+        out.append("--no-cache")
     return out
 
 
