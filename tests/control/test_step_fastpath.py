@@ -221,3 +221,21 @@ def test_solve_affine_is_solve_fast_on_theta_one():
             np.testing.assert_allclose(z2, z1, atol=1e-10)
     with pytest.raises(ValueError, match="NaN or inf"):
         qp.solve_affine(np.array([np.nan, 0.0, 0.0, 0.0, 1.0]))
+
+
+@pytest.mark.parametrize("scheme", ["dropout-output-feedback", "tube", "nominal"])
+@pytest.mark.parametrize("source", ["buffer", "terminal"])
+def test_buffered_ack_without_a_plan_gives_unknown_xbar(scheme, source):
+    """After a reset (a restarted controller re-joining cold) the actuator may still play an
+    older process' plan: the acknowledgement must leave x̄ unknown (NaN) and still advance
+    the estimate with the applied input, not fail (it crashed the restarted service)."""
+    d, w = coupled_design(scheme)
+    ctrl = make_controller(d, w)
+    ctrl.reset(np.zeros(4))
+    ctrl.step(None)  # the first measurement lost: the step solves on x̂_0
+    u = np.array([0.1, -0.2])
+    ctrl.applied(u, source)
+    assert np.isnan(ctrl.xbar).all()
+    assert np.isfinite(ctrl.xhat).all()
+    ctrl.applied(u, source)  # a second buffered step on the same unknown plan
+    assert np.isnan(ctrl.xbar).all() and np.isfinite(ctrl.xhat).all()

@@ -288,9 +288,12 @@ class MPCController:
         """``x̄`` := the active plan's predicted state ``p`` steps after it was made."""
         out = self._xb if self._xbar is self._xa else self._xa
         plan = self._plan
-        self._Ez_rows[p].dot(plan.z, out=out)
-        if self._Et_rows is not None:
-            out += self._Et_rows[p] @ plan.theta
+        if plan.z is None:  # no plan of this process is active (e.g. after a cold re-join,
+            out.fill(np.nan)  # the actuator still plays an older process' plan): x̄ unknown
+        else:
+            self._Ez_rows[p].dot(plan.z, out=out)
+            if self._Et_rows is not None:
+                out += self._Et_rows[p] @ plan.theta
         self._xbar = out
 
     def applied(self, u: np.ndarray, source: Source | str) -> None:
