@@ -93,10 +93,9 @@ def test_mrpi_and_sets_curves_small():
 def test_step_curve_has_the_warm_daqp_baseline():
     c = bs.step_vs_N(1, 15, horizons=(5,), log=lambda s: None)
     assert c["qp_variables"][0] > 0 and c["series"]["ours (tube MPC step)"]["points"][0]
-    if bs._baselines_module() is not None:
-        assert c["series"]["daqp_warm (raw DAQP, warm)"]["points"][0]["median"] > 0
-        assert c["ratio_vs_daqp_warm"][0] > 0
-        assert c["infeasible_steps"] == [0]  # x0 inside the N = 5 feasible region
+    assert c["series"]["daqp_warm (raw DAQP, warm)"]["points"][0]["median"] > 0
+    assert c["ratio_vs_daqp_warm"][0] > 0
+    assert c["infeasible_steps"] == [0]  # x0 inside the N = 5 feasible region
 
 
 def test_campaign_curve_one_worker(tmp_path):

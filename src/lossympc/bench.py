@@ -60,11 +60,14 @@ GOALS = {
 QUAD_X0 = np.array([2.0, 0.0, -1.5, 0.0, 0.2, 0.0])
 
 
-def quadrotor_tube_controller(N: int = 20) -> tuple[MPCController, np.ndarray, np.ndarray]:
+def quadrotor_tube_controller(
+    N: int = 20, x0: np.ndarray = QUAD_X0
+) -> tuple[MPCController, np.ndarray, np.ndarray]:
     """Tube MPC on the linearized 6-state quadrotor (3.21), horizon ``N``; ``(ctrl, A, B)``.
 
     dt = 0.02 s, Q = 10 I, R = 0.001 I, K = dlqr(Q, R), W = B·[-0.5, 0.5]^3, X and U the
-    boxes of Table 3.2 (:class:`~lossympc.models.quadrotor.QuadrotorLimits`).
+    boxes of Table 3.2 (:class:`~lossympc.models.quadrotor.QuadrotorLimits`); ``x0`` (6,)
+    is the state the design's feasibility check uses.
     """
     A, B = linear_discrete(0.02)
     lim = QuadrotorLimits()
@@ -73,7 +76,7 @@ def quadrotor_tube_controller(N: int = 20) -> tuple[MPCController, np.ndarray, n
     Q, R = 10 * np.eye(6), 0.001 * np.eye(3)
     K, _ = dlqr(A, B, Q, R)
     W = LinearSum([(B, Zonotope.from_box([-0.5] * 3, [0.5] * 3))])
-    design = design_tube(A, B, W, X, U, Q, R, int(N), K=K, x0=QUAD_X0)
+    design = design_tube(A, B, W, X, U, Q, R, int(N), K=K, x0=x0)
     return make_controller(design, SimpleNamespace(Q=Q, R=R)), A, B
 
 

@@ -39,7 +39,6 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -82,36 +81,14 @@ def _series(x: Sequence[float], points: list[dict | None], **extra: Any) -> dict
 
 # ------------------------------------------------------------------ (a) step vs N
 def _quadrotor_tube(N: int):
-    from .control.controllers import make_controller
-    from .control.design import design_tube
-    from .models.lti import dlqr
-    from .models.quadrotor import QuadrotorLimits, linear_discrete
-    from .sets.polytope import Polytope
-    from .sets.support import LinearSum
-    from .sets.zonotope import Zonotope
+    """:func:`lossympc.bench.quadrotor_tube_controller` from a quarter of its start: inside
+    the feasible region for every N here (the full x0 makes N = 5 and N = 10 infeasible at
+    most steps, timing DAQP's infeasibility detection instead of a solve)."""
+    from .bench import quadrotor_tube_controller
 
-    A, B = linear_discrete(0.02)
-    lim = QuadrotorLimits()
-    X = Polytope.from_box(*lim.linear_state_box())
-    U = Polytope.from_box(*lim.linear_input_box())
-    Q, R = 10 * np.eye(6), 0.001 * np.eye(3)
-    K, _ = dlqr(A, B, Q, R)
-    W = LinearSum([(B, Zonotope.from_box([-0.5] * 3, [0.5] * 3))])
-    # a quarter of `lossympc bench`'s start: inside the feasible region for every N here
-    # (its x0 makes N = 5 and N = 10 infeasible at most steps, timing DAQP's infeasibility
-    # detection instead of a solve)
     x0 = np.array([0.5, 0.0, -0.375, 0.0, 0.05, 0.0])
-    design = design_tube(A, B, W, X, U, Q, R, N, K=K, x0=x0)
-    return make_controller(design, SimpleNamespace(Q=Q, R=R)), A, B, x0
-
-
-def _baselines_module():
-    """:mod:`lossympc.bench_baselines` (fair raw-solver contenders) when it is present."""
-    try:
-        from . import bench_baselines
-    except ImportError:
-        return None
-    return bench_baselines
+    ctrl, A, B = quadrotor_tube_controller(N, x0)
+    return ctrl, A, B, x0
 
 
 def step_vs_N(reps: int, steps: int, horizons: Sequence[int] = HORIZONS,
@@ -120,38 +97,30 @@ def step_vs_N(reps: int, steps: int, horizons: Sequence[int] = HORIZONS,
 
     ``infeasible_steps`` counts the steps whose QP was infeasible (the controller sent
     nothing): those time DAQP's infeasibility detection, so a fair curve has none."""
-    bb = _baselines_module()
+    from . import bench_baselines as bb
+
     ours, daqp, ratio, qp_sizes, infeasible = [], [], [], [], []
     for N in horizons:
         ctrl, A, B, x0 = _quadrotor_tube(N)
         w = (B @ np.random.default_rng(N).uniform(-0.5, 0.5, (3, steps))).T
         qp_sizes.append(int(ctrl.mpc.qp.n_z))
-        if bb is None:
-            ours.append(summarize(_time_ours(ctrl, A, B, x0, w, reps)))
-            daqp.append(None)
-            ratio.append(None)
-        else:
-            ep = bb.closed_loop_episode(ctrl, A, B, x0, w)
-            _, u0 = bb.replay(ctrl, ep)
-            infeasible.append(int(np.isnan(u0).any(axis=1).sum()))
-            res = bb.bench_step(ctrl, ep, reps=reps, baselines=("daqp_warm",))
-            ours.append(_from_bench(res["contenders"]["ours"]))
-            daqp.append(_from_bench(res["contenders"]["daqp_warm"]))
-            ratio.append(float(res["ratio"]["daqp_warm"]))
-        d = daqp[-1]
+        ep = bb.closed_loop_episode(ctrl, A, B, x0, w)
+        _, u0 = bb.replay(ctrl, ep)
+        infeasible.append(int(np.isnan(u0).any(axis=1).sum()))
+        res = bb.bench_step(ctrl, ep, reps=reps, baselines=("daqp_warm",))
+        ours.append(_from_bench(res["contenders"]["ours"]))
+        daqp.append(_from_bench(res["contenders"]["daqp_warm"]))
+        ratio.append(float(res["ratio"]["daqp_warm"]))
         log(f"step vs N: N = {N:3d}  ours {ours[-1]['median']:7.1f} us"
-            + (f"  daqp_warm {d['median']:7.1f} us  ratio {ratio[-1]:.2f}" if d else ""))
-    series = {"ours (tube MPC step)": _series(horizons, ours)}
+            f"  daqp_warm {daqp[-1]['median']:7.1f} us  ratio {ratio[-1]:.2f}")
+    series = {"ours (tube MPC step)": _series(horizons, ours),
+              "daqp_warm (raw DAQP, warm)": _series(horizons, daqp)}
     note = ("baseline daqp_warm: lossympc.bench_baselines (one DAQP model, same rows and bounds,"
             " warm-started), interleaved with ours on the same QP parameters")
-    if bb is not None:
-        series["daqp_warm (raw DAQP, warm)"] = _series(horizons, daqp)
-    else:
-        note = "daqp_warm baseline unavailable (lossympc.bench_baselines not importable)"
     return {"title": "Controller step vs horizon N (6-state quadrotor, tube MPC)",
             "x_name": "N", "x_label": "horizon N", "y_label": "step time (µs)", "unit": "us",
             "x": list(horizons), "series": series, "ratio_vs_daqp_warm": ratio,
-            "qp_variables": qp_sizes, "infeasible_steps": infeasible if bb else None,
+            "qp_variables": qp_sizes, "infeasible_steps": infeasible,
             "steps_per_rep": steps, "note": note}
 
 
@@ -160,25 +129,6 @@ def _from_bench(st: dict[str, Any]) -> dict[str, float | int]:
     repetitions' medians, min..max; quartiles over all calls)."""
     return {"median": st["median_us"], "q25": st["q25_us"], "q75": st["q75_us"],
             "min": st["rep_median_min_us"], "max": st["rep_median_max_us"], "n": st["reps"]}
-
-
-def _time_ours(ctrl, A, B, x0, w, reps: int) -> list[float]:
-    """Fallback without the baseline module: medians (µs) per repetition of our step."""
-    out = []
-    for _ in range(reps):
-        buf = ctrl.make_buffer()
-        ctrl.reset(x0)
-        buf.reset()
-        x, u, ts = x0.copy(), np.zeros(B.shape[1]), []
-        for wk in w:
-            t0 = time.perf_counter()
-            packet = ctrl.step(x)
-            _, src = buf.step(packet, out=u)
-            ctrl.applied(u, src)
-            ts.append(time.perf_counter() - t0)
-            x = A @ x + B @ u + wk
-        out.append(statistics.median(ts) * 1e6)
-    return out
 
 
 # ------------------------------------------------------------------ (b) sets vs T

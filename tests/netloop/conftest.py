@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_scenarios import GAINS, SECOND  # re-exported: the tests here import them
 
 from lossympc.control.design import design_from_scenario
 from lossympc.netloop.plant import RealTimePlant, merge_controller_log, write_plant_results
@@ -16,37 +17,6 @@ from lossympc.netloop.service import ControllerService
 from lossympc.scenarios import load_scenario
 
 KEY = b"test-key-0123456789abcdef"
-GAINS = ("design.K=[[-5.0384, -5.1384]]", "design.L=[[-0.1134], [-0.0943]]")
-
-# lightly unstable, coupled oscillator with other dropout bounds on each channel
-SECOND = """
-name = "second-system"
-scheme = "dropout-output-feedback"
-[system]
-A = [[1.02, 0.1], [-0.05, 0.98]]
-B = [[0.005], [0.1]]
-C = [[1.0, 0.0]]
-[sets]
-W = { lower = [-0.002, -0.002], upper = [0.002, 0.002] }
-V = { lower = [-0.005], upper = [0.005] }
-X = { lower = [-4.0, -4.0], upper = [4.0, 4.0] }
-U = { lower = [-5.0], upper = [5.0] }
-[network]
-sensor = { model = "bounded", tau = 3, T = 2 }
-actuator = { model = "bounded", tau = 1, T = 4, p = 0.7 }
-[design]
-Q = [[1.0, 0.0], [0.0, 1.0]]
-R = [[0.1]]
-N = 12
-K = [[-2.978, -3.3974]]
-L = [[-0.3502], [-0.1513]]
-[simulation]
-x0 = [2.5, -1.0]
-e0 = [0.01, -0.02]
-steps = 40
-seed = 7
-disturbance = "worst"
-"""
 
 
 @pytest.fixture(scope="session")

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
+from shared_scenarios import GAINS, SECOND
 
 from lossympc.control.design import design_from_scenario
 from lossympc.network.channels import respects_bounds
@@ -24,37 +25,6 @@ from lossympc.sim.linear import EpisodeRunner, SetSampler, SimulationError, epis
 from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE, summarize
 
 TOL = 1e-6
-GAINS = ("design.K=[[-5.0384, -5.1384]]", "design.L=[[-0.1134], [-0.0943]]")
-
-# A second system: lightly unstable oscillator, different dropout bounds per channel.
-SECOND = """
-name = "second-system"
-scheme = "dropout-output-feedback"
-[system]
-A = [[1.02, 0.1], [-0.05, 0.98]]
-B = [[0.005], [0.1]]
-C = [[1.0, 0.0]]
-[sets]
-W = { lower = [-0.002, -0.002], upper = [0.002, 0.002] }
-V = { lower = [-0.005], upper = [0.005] }
-X = { lower = [-4.0, -4.0], upper = [4.0, 4.0] }
-U = { lower = [-5.0], upper = [5.0] }
-[network]
-sensor = { model = "bounded", tau = 3, T = 2 }
-actuator = { model = "bounded", tau = 1, T = 4, p = 0.7 }
-[design]
-Q = [[1.0, 0.0], [0.0, 1.0]]
-R = [[0.1]]
-N = 12
-K = [[-2.978, -3.3974]]
-L = [[-0.3502], [-0.1513]]
-[simulation]
-x0 = [2.5, -1.0]
-e0 = [0.01, -0.02]
-steps = 40
-seed = 7
-disturbance = "worst"
-"""
 
 
 @pytest.fixture(scope="module")
