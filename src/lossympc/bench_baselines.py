@@ -270,19 +270,27 @@ def ours(ctrl: Any, ep: Episode | Sequence[Episode]) -> Contender:
     return Contender("ours", "controller step: observer + QP + buffer + feedback", run)
 
 
-def _vectors(form: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """``buf = c + M θ`` stacking ``[f | bupper | blower]`` and which of them vary.
+def _vectors(form: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], np.ndarray]:
+    """``buf = [f | bupper | blower]``, the products ``c + M θ`` and which of them vary.
 
+    Returns ``(M, c, buf, varying, out)``: per call ``out = c + M θ`` where ``out`` is the
+    view of ``buf`` that depends on theta (``buf[nz:]``, the bounds, when the linear term is
+    constant; all of ``buf`` otherwise), so no baseline computes rows that never change.
     ``M`` is stored column-major, the faster layout for this tall product.
     """
-    M = np.asfortranarray(np.vstack([form.F, form.Su, form.Sl]))
-    c = np.concatenate([form.f0, form.bu0, form.bl0])
+    nz = form.f0.size
+    c_all = np.concatenate([form.f0, form.bu0, form.bl0])
+    buf = c_all.copy()
+    f_varies = bool(np.any(form.F != 0.0))
+    blocks = ([form.F] if f_varies else []) + [form.Su, form.Sl]
+    off = 0 if f_varies else nz
+    M = np.asfortranarray(np.vstack(blocks))
     varying = [
         name
         for name, block in (("f", form.F), ("bupper", form.Su), ("blower", form.Sl))
         if np.any(block != 0.0)
     ]
-    return M, c, c.copy(), varying
+    return M, c_all[off:].copy(), buf, varying, buf[off:]
 
 
 def _cold_mask(T: int, starts: Sequence[int] | None) -> list[bool]:
@@ -297,20 +305,20 @@ def _daqp_model(qp: ParametricQP) -> tuple[Any, ...]:
     form = qp.solver_form(simple_bounds=True)
     if form.empty:
         raise ValueError("the QP's constraints are inconsistent for every theta; nothing to time")
-    M, c, buf, varying = _vectors(form)
+    M, c, buf, varying, out = _vectors(form)
     nz, nu = qp.n_z, form.bu0.size
     f, bu, bl = buf[:nz], buf[nz : nz + nu], buf[nz + nu :]
     H = np.array(form.H, order="C")
     A = np.array(form.A, order="C")
     sense0 = np.zeros(nu, dtype=np.intc)
     model = daqp.Model()
-    flag, _ = model.setup(H, f, A, bu, bl, sense0)
+    flag, _ = model.setup(H, None if form.f_is_zero else f, A, bu, bl, sense0)
     if flag < 0:
         raise RuntimeError(f"DAQP setup failed (exit flag {flag})")
     model.settings = {"primal_tol": qp.eps}
     views = {"f": f, "bupper": bu, "blower": bl}
     upd = {k: views[k] for k in varying}
-    return form, M, c, buf, model, upd, {**upd, "sense": sense0}, varying
+    return form, M, c, out, model, upd, {**upd, "sense": sense0}, varying
 
 
 def daqp_warm(
@@ -325,7 +333,7 @@ def daqp_warm(
     per episode), and the call after a failure, start from an empty working set
     (``sense = 0``), as our wrapper does.
     """
-    form, M, c, buf, model, upd, upd_cold, varying = _daqp_model(qp)
+    form, M, c, out, model, upd, upd_cold, varying = _daqp_model(qp)
     nz = qp.n_z
     thetas = np.ascontiguousarray(thetas, dtype=float)
     T = thetas.shape[0]
@@ -334,7 +342,7 @@ def daqp_warm(
     def run() -> tuple[np.ndarray, np.ndarray]:
         times = np.empty(T)
         Z = np.full((T, nz), np.nan)
-        b = buf
+        b = out
         perf, dot, update, solve = time.perf_counter, np.dot, model.update, model.solve
         cold = True
         for k in range(T):
@@ -365,7 +373,7 @@ def daqp_solver_only(
 ) -> Contender:
     """:func:`daqp_warm` with only ``Model.update`` + ``Model.solve`` timed (the vectors
     are formed before the clock starts): the floor any DAQP-based step pays."""
-    form, M, c, buf, model, upd, upd_cold, varying = _daqp_model(qp)
+    form, M, c, out, model, upd, upd_cold, varying = _daqp_model(qp)
     nz = qp.n_z
     thetas = np.ascontiguousarray(thetas, dtype=float)
     T = thetas.shape[0]
@@ -374,7 +382,7 @@ def daqp_solver_only(
     def run() -> tuple[np.ndarray, np.ndarray]:
         times = np.empty(T)
         Z = np.full((T, nz), np.nan)
-        b = buf
+        b = out
         perf, dot, update, solve = time.perf_counter, np.dot, model.update, model.solve
         cold = True
         for k in range(T):
@@ -406,26 +414,27 @@ def daqp_cold(
     ``starts`` is accepted for a uniform signature (every call is cold).
     """
     form = qp.solver_form(simple_bounds=True)
-    M, c, buf, _ = _vectors(form)
+    M, c, buf, _, out = _vectors(form)
     nz, nu = qp.n_z, form.bu0.size
     f, bu, bl = buf[:nz], buf[nz : nz + nu], buf[nz + nu :]
     H = np.array(form.H, order="C")
     A = np.array(form.A, order="C")
     eps = qp.eps
+    f_arg = None if form.f_is_zero else f
     thetas = np.ascontiguousarray(thetas, dtype=float)
     T = thetas.shape[0]
 
     def run() -> tuple[np.ndarray, np.ndarray]:
         times = np.empty(T)
         Z = np.full((T, nz), np.nan)
-        b = buf
+        b = out
         perf, dot, solve = time.perf_counter, np.dot, daqp.solve
         for k in range(T):
             th = thetas[k]
             t0 = perf()
             dot(M, th, out=b)
             b += c
-            z, _fval, flag, _info = solve(H, f, A, bu, bl, primal_tol=eps)
+            z, _fval, flag, _info = solve(H, f_arg, A, bu, bl, primal_tol=eps)
             t1 = perf()
             times[k] = t1 - t0
             if flag == 1:
@@ -453,7 +462,7 @@ def osqp_warm(
     ``starts`` (default: the first) start from the zero iterate.
     """
     form = qp.solver_form(simple_bounds=False)
-    M, c, buf, varying = _vectors(form)
+    M, c, buf, varying, out = _vectors(form)
     nz, nu = qp.n_z, form.bu0.size
     q, u, lo = buf[:nz], buf[nz : nz + nu], buf[nz + nu :]
     opts = {
@@ -487,7 +496,7 @@ def osqp_warm(
     def run() -> tuple[np.ndarray, np.ndarray]:
         times = np.empty(T)
         Z = np.full((T, nz), np.nan)
-        b = buf
+        b = out
         perf, dot, update, solve = time.perf_counter, np.dot, solver.update, solver.solve
         for k in range(T):
             th = thetas[k]

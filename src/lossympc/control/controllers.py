@@ -114,13 +114,14 @@ class MPCController:
         self.observer = observer
         self.feedback = bool(feedback)
         tube_mode = initial == "tube"
-        # The step's outputs besides the plan, rows [u0 | xbar_N | xbar_0], are an affine
-        # map of the minimizer z and of x̂: W z + V x̂ (xbar = Ez z + Et x̂, (2.23)).
+        # The step's outputs besides the plan, rows [u0 | xbar_N] (and xbar_0 in fixed
+        # mode; in tube mode it is z[:n] itself), are an affine map of the minimizer z and
+        # of x̂: W z + V x̂ (xbar = Ez z + Et x̂, (2.23)).
         I = np.eye(n)
         Et0 = np.zeros((n, n)) if tube_mode else I
         EtN = np.zeros((n, n)) if tube_mode else np.linalg.matrix_power(A, N)
         Vu = K @ (I - Et0) if self.feedback else np.zeros((m, n))
-        V = np.vstack([Vu, EtN, Et0])
+        V = np.vstack([Vu, EtN] if tube_mode else [Vu, EtN, Et0])
         rows = np.flatnonzero(np.any(V != 0.0, axis=1))
         lo, hi = (int(rows[0]), int(rows[-1]) + 1) if rows.size else (0, 0)
         self.mpc = LinearMPC(
@@ -145,19 +146,13 @@ class MPCController:
         Eu0 = np.zeros((m, nz))
         Eu0[:, nx0 : nx0 + m] = np.eye(m)
         Wu = Eu0 - K @ Ez[:n] if self.feedback else Eu0
-        W = np.vstack([Wu, Ez[N * n :], Ez[:n]])
-        # small problems: the plan ubar = z[nx0:] comes out of the same product (one call
-        # instead of a copy and a call); large ones copy it (fewer flops)
-        self._fold = N * m * nz <= 2000
-        if self._fold:
-            Sel = np.zeros((N * m, nz))
-            Sel[:, nx0:] = np.eye(N * m)
-            W = np.vstack([Sel, W])
+        W = np.vstack([Wu, Ez[N * n :]] if tube_mode else [Wu, Ez[N * n :], Ez[:n]])
         self._W = np.ascontiguousarray(W)
         self._aux = mpc.aux_value
         self._has_aux = hi > lo
         self._nx0 = nx0
-        self._solve = mpc.qp.solve_affine  # on [x̂ | 1], a view of the estimate below
+        # on [x̂ | 1] (a view of the estimate below); the solver writes z into the slot
+        self._solve_into = mpc.qp.solve_affine_into
         # plan rows x̄_{j+p|j} = Ez_p z + Et_p x̂_j, evaluated only on steps that need one
         self._Ez_rows = [np.ascontiguousarray(Ez[i * n : (i + 1) * n]) for i in range(N + 1)]
         self._Et_rows = (
@@ -165,8 +160,8 @@ class MPCController:
             if tube_mode
             else [np.ascontiguousarray(mpc.Et[i * n : (i + 1) * n]) for i in range(N + 1)]
         )
-        self._cand = _Slot(N, n, m, lo, hi)  # the current solution
-        self._plan = _Slot(N, n, m, lo, hi)  # the active plan (last acknowledged "new")
+        self._cand = _Slot(N, n, m, nz, nx0, lo, hi)  # the current solution
+        self._plan = _Slot(N, n, m, nz, nx0, lo, hi)  # the active plan (last "new" ack)
         # estimate: v = [x̂ | u | y] (two, alternating), x̂+ = [A1 B -L] v or [A B] v[:n+m]
         ny = 0 if observer is None else observer.C.shape[0]
         # (with a zero column for the constant 1 that follows x̂ in v)
@@ -257,29 +252,25 @@ class MPCController:
             if y is None:
                 self._y_ok = False
             else:
-                np.copyto(self._est.y, y)
+                self._est.y[...] = y
                 self._y_ok = True
         elif y is not None:  # state feedback: the packet is the state
-            np.copyto(self._xhat, y)
+            self._xhat[...] = y
             self._pending = False
         elif self._pending:
             self._predict()
+        c = self._cand
         t0 = _perf()
-        z, status, iters, _ = self._solve(self._est.x1)
+        ok, status, iters = self._solve_into(self._est.x1, c.zbuf)
         self.solve_time = _perf() - t0
         self.status = status
         self.iterations = iters
-        if z is None:
+        if not ok:
             self.feasible = self._cand_ok = False
             return None
         self.feasible = self._cand_ok = True
-        c = self._cand
-        c.z = z
-        if self._fold:
-            self._W.dot(z, out=c.post)
-        else:
-            np.copyto(c.ubar, z[self._nx0 :])
-            self._W.dot(z, out=c.rest)
+        c.z = c.zbuf
+        self._W.dot(c.zbuf, out=c.rest)
         if self._has_aux:
             c.aux_dst += self._aux
         return c.packet
@@ -311,7 +302,7 @@ class MPCController:
             c = self._cand
             self._cand, self._plan = self._plan, c
             if self._Et_rows is not None:
-                np.copyto(c.theta, self._xhat)
+                c.theta[...] = self._xhat
             self._p = 0
             self._xbar = c.x0
         elif kind == 1:  # buffer
@@ -330,12 +321,12 @@ class MPCController:
                 self._p += 1
             out = self._xb if self._xbar is self._xa else self._xa
             if self._cand_ok:
-                np.copyto(out, self._cand.x0)
+                out[...] = self._cand.x0
             else:
                 out.fill(np.nan)
             self._xbar = out
         est = self._est
-        np.copyto(est.u, u)
+        est.u[...] = u
         if self._M_recv is None:
             self._pending = True
             return
@@ -356,24 +347,28 @@ _KIND = {Source.NEW: 0, Source.BUFFER: 1, Source.TERMINAL: 2, Source.ZERO: 3, So
 
 
 class _Slot:
-    """Storage of one solution: ``post = [ubar (N m) | u0 (m) | xbar_N (n) | xbar_0 (n)]``,
-    the minimizer ``z`` it came from, and (fixed mode) its parameter ``theta``; the
-    packet's arrays are views of ``post``."""
+    """Storage of one solution: ``post = [z (nz) | u0 (m) | xbar_N (n)]``, and
+    ``xbar_0 (n)`` after them in fixed mode (in tube mode ``z = [xbar_0 | ubar]``, so it
+    is ``z[:n]``). The solver writes the minimizer into ``zbuf = post[:nz]``; the packet's
+    arrays are views of ``post`` (``data = [ubar | u0 | xbar_N]``, contiguous in both
+    modes). ``z`` is ``zbuf`` once a solve succeeded into it, None otherwise; ``theta``
+    (fixed mode) is the estimate the plan was made from."""
 
-    __slots__ = ("post", "ubar", "rest", "aux_dst", "x0", "packet", "z", "theta")
+    __slots__ = ("post", "zbuf", "ubar", "rest", "aux_dst", "x0", "packet", "z", "theta")
 
-    def __init__(self, N: int, n: int, m: int, lo: int, hi: int) -> None:
+    def __init__(self, N: int, n: int, m: int, nz: int, nx0: int, lo: int, hi: int) -> None:
         k = N * m
-        self.post = np.zeros(k + m + 2 * n)
-        self.ubar = self.post[:k]
-        self.rest = self.post[k:]
+        self.post = np.zeros(nz + m + n + (0 if nx0 else n))
+        self.zbuf = self.post[:nz]
+        self.rest = self.post[nz:]
         self.aux_dst = self.rest[lo:hi]
-        self.x0 = self.post[k + m + n :]
+        self.ubar = self.post[nx0 : nx0 + k]
+        self.x0 = self.post[:n] if nx0 else self.post[nz + m + n :]
         self.packet = ControlPacket(
-            self.post[k : k + m],
-            self.post[:k].reshape(N, m),
-            self.post[k + m : k + m + n],
-            data=self.post[: k + m + n],
+            self.post[nz : nz + m],
+            self.ubar.reshape(N, m),
+            self.post[nz + m : nz + m + n],
+            data=self.post[nx0 : nz + m + n],
         )
         self.z: np.ndarray | None = None
         self.theta = np.zeros(n)

@@ -38,6 +38,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from lossympc.control import daqp_direct
+from lossympc.control.daqp_direct import DirectDAQP
 from lossympc.errors import LossyMPCError
 
 __all__ = [
@@ -239,6 +241,12 @@ class SolverForm:
     chk_S: np.ndarray
     empty: bool
 
+    @property
+    def f_is_zero(self) -> bool:
+        """The linear term is zero for every theta (``f0 = 0``, ``F = 0``): DAQP is then
+        set up with ``f = None``, its cheapest form (no ``M v`` term in bound updates)."""
+        return not (np.any(self.f0) or np.any(self.F))
+
 
 def _solver_form(
     H: np.ndarray, f0: np.ndarray, F: np.ndarray, r: _Rows, nt: int, simple_bounds: bool
@@ -433,22 +441,47 @@ class ParametricQP:
                 "solver='daqp' needs daqp >= 0.8.7 (daqp.Model); upgrade daqp or pass solver='osqp'"
             )
         self._H_daqp = np.array(self.H, order="C")  # DAQP needs writable buffers
-        self._model = daqp.Model()
-        flag, _ = self._model.setup(
-            self._H_daqp, self._f, self._A_daqp, self._u, self._l, self._sense0
-        )
-        if flag < 0:
-            raise ControlError(
-                f"DAQP setup failed (exit flag {flag}); H may be singular: make the weights "
-                "positive definite or use solver='osqp'"
-            )
-        unknown = set(self._options) - set(self._model.settings)
+        # A linear term that is zero for every theta goes to DAQP as f = None: DAQP then
+        # keeps no v = R^-T f, and each bound update costs O(m) instead of O(m nz)
+        # (it recomputes d = b + M v in full otherwise; 6.7 -> 0.9 us for the 6-state
+        # tube of benchmarks/README.md). Same minimizer, same iterations.
+        self._f_is_zero = form.f_is_zero
+        f_arg = None if self._f_is_zero else self._f
+        valid = set(daqp.Model().settings)  # DAQP's settings, known before any setup
+        unknown = set(self._options) - valid
         if unknown:
             raise ControlError(
                 f"options has unknown DAQP settings {sorted(unknown)}; valid keys are "
-                f"{sorted(self._model.settings)}"
+                f"{sorted(valid)}"
             )
-        self._model.settings = {"primal_tol": self.eps, **self._options}
+        settings = {"primal_tol": self.eps, **self._options}
+        self._direct: DirectDAQP | None = None
+        self._model = None
+        if set(settings) <= {"primal_tol"} and daqp_direct.available():
+            # the same DAQP through its C API (no per-call allocations; daqp_direct.py)
+            try:
+                self._direct = DirectDAQP(
+                    self._H_daqp, f_arg, self._A_daqp, self._u, self._l,
+                    self._u.size - self._A_daqp.shape[0], settings["primal_tol"],
+                )  # fmt: skip
+            except ValueError as exc:
+                raise ControlError(
+                    f"DAQP setup failed ({exc}); H may be singular: make the weights "
+                    "positive definite or use solver='osqp'"
+                ) from exc
+            self.solve_affine = self._solve_affine_direct  # type: ignore[method-assign]
+            self.solve_affine_into = self._solve_affine_direct_into  # type: ignore[method-assign]
+        else:
+            self._model = daqp.Model()
+            flag, _ = self._model.setup(
+                self._H_daqp, f_arg, self._A_daqp, self._u, self._l, self._sense0
+            )
+            if flag < 0:
+                raise ControlError(
+                    f"DAQP setup failed (exit flag {flag}); H may be singular: make the "
+                    "weights positive definite or use solver='osqp'"
+                )
+            self._model.settings = settings
         if self._varying(self.F):
             self._upd["f"] = self._f
         # DAQP reads bounds through the pointers given at setup (our buffer views) and one
@@ -515,23 +548,77 @@ class ParametricQP:
         self._Mt1.dot(theta1, out=self._t)
         return self._solve_vectors()
 
+    def solve_affine_into(self, theta1: np.ndarray, out: np.ndarray) -> tuple[bool, str, int]:
+        """:meth:`solve_affine` writing the minimizer into ``out`` (``(n_z,)`` floats,
+        written only on success); returns ``(feasible, status, iterations)``."""
+        z, status, iters, _ = self.solve_affine(theta1)
+        if z is None:
+            return False, status, iters
+        out[...] = z
+        return True, status, iters
+
+    def _solve_affine_direct_into(
+        self, theta1: np.ndarray, out: np.ndarray
+    ) -> tuple[bool, str, int]:
+        """:meth:`solve_affine_into` on :class:`DirectDAQP`, inlined (the online hot path)."""
+        t = self._t
+        self._Mt1.dot(theta1, out=t)
+        if not math.isfinite(t[-1]):
+            raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
+        for dst, src in self._runs:
+            dst[...] = src
+        if self._has_chk and self._chk_min() < -self.eps:
+            return False, _STATUS_THETA, 0
+        d = self._direct
+        flag = d.update(*(d.cold_args if self._cold else d.warm_args))
+        if flag >= 0:
+            d.solve(*d.solve_args)
+            res = d.result
+            if res.exitflag == 1:
+                self._cold = self._no_warm
+                out[...] = d.x
+                return True, "optimal", res.iter
+            flag, iters = res.exitflag, res.iter
+        else:
+            iters = 0
+        self._cold = True
+        return False, DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}"), iters
+
+    def _solve_affine_direct(
+        self, theta1: np.ndarray
+    ) -> tuple[np.ndarray | None, str, int, float]:
+        """:meth:`solve_affine` on :class:`DirectDAQP`."""
+        d = self._direct
+        ok, status, iters = self._solve_affine_direct_into(theta1, d.x)
+        if not ok:
+            return None, status, iters, math.nan
+        return d.x.copy(), status, iters, d.fval
+
     def _solve_vectors(self) -> tuple[np.ndarray | None, str, int, float]:
         t = self._t
         if not math.isfinite(t[-1]):
             raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
         for dst, src in self._runs:
-            np.copyto(dst, src)
+            dst[...] = src
         if self._empty:
             return None, _STATUS_EMPTY, 0, math.nan
         if self._has_chk and self._chk_min() < -self.eps:
             return None, _STATUS_THETA, 0, math.nan
         if self._is_daqp:
+            direct = self._direct
+            if direct is not None:
+                flag, iters = direct.step(self._cold)
+                if flag == 1:
+                    self._cold = self._no_warm
+                    return direct.x.copy(), "optimal", iters, direct.fval
+                self._cold = True
+                return None, DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}"), iters, math.nan
             model = self._model
             model.update(**(self._upd_cold if self._cold else self._upd))
             z, fval, flag, info = model.solve()
             if flag == 1:
                 self._cold = self._no_warm
-                return z, "optimal", info["iterations"], fval
+                return z, "optimal", info["iterations"], math.nan if self._f_is_zero else fval
             self._cold = True
             status = DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
             return None, status, info["iterations"], math.nan
@@ -551,10 +638,13 @@ class ParametricQP:
     def solve(self, theta: np.ndarray) -> QPResult:
         """Solve for one parameter; never raises on infeasibility or solver failure."""
         t0 = time.perf_counter()
-        z, status, iters, fval = self.solve_fast(self._theta(theta))
+        theta = self._theta(theta)
+        z, status, iters, fval = self.solve_fast(theta)
         ok = z is not None
         if not ok:
             z = np.full(self.n_z, np.nan)
+        elif math.isnan(fval):  # DAQP reports no objective for f = None
+            fval = self.objective(z, theta)
         return QPResult(z, status, ok, iters, time.perf_counter() - t0, fval)
 
     @property

@@ -148,6 +148,8 @@ class ActuatorBuffer:
         self._zeros.setflags(write=False)
         self._plan_shape, self._n_shape, self._m_shape = (N, m), (n,), (m,)
         self._zero_on_loss = on_loss == "zero"
+        self._known: ControlPacket | None = None  # packets whose layout step() checked
+        self._known2: ControlPacket | None = None
         self.reset()
 
     @classmethod
@@ -202,12 +204,17 @@ class ActuatorBuffer:
         """
         if packet is not None:
             data = packet.data
-            if (
+            if packet is self._known or packet is self._known2:  # checked on an earlier step
+                self._store[...] = data
+            elif (
                 data is not None
                 and data.size == self._store.size
                 and packet.ubar.shape == self._plan_shape
             ):
-                np.copyto(self._store, data)  # layout checked when the packet was made
+                self._store[...] = data  # layout checked when the packet was made
+                # packets are frozen: the same object has the same layout next time (a
+                # controller sends its two alternating packet objects)
+                self._known2, self._known = self._known, packet
             else:
                 if packet.ubar.shape != self._plan_shape or packet.xbar_N.shape != self._n_shape:
                     raise ActuatorBufferError(
@@ -215,9 +222,9 @@ class ActuatorBuffer:
                         f"horizon {self.horizon} and K {self.K.shape}; got ubar "
                         f"{packet.ubar.shape}, xbar_N {packet.xbar_N.shape}"
                     )
-                np.copyto(self._plan, packet.ubar)
-                np.copyto(self._xbar_N, packet.xbar_N)
-                np.copyto(self._u0, packet.u0)
+                self._plan[...] = packet.ubar
+                self._xbar_N[...] = packet.xbar_N
+                self._u0[...] = packet.u0
             self._p = 0
             self._source = src = Source.NEW
             cur = self._u0
@@ -234,7 +241,7 @@ class ActuatorBuffer:
                 cur = self._rows[p]
             else:
                 if p == self.horizon:
-                    np.copyto(self._x, self._xbar_N)
+                    self._x[...] = self._xbar_N
                 else:
                     self.Phi_K.dot(self._x, out=self._x_next)
                     self._x, self._x_next = self._x_next, self._x
@@ -246,5 +253,5 @@ class ActuatorBuffer:
             return cur.copy(), src
         if out.shape != self._m_shape:
             raise ActuatorBufferError(f"out must have shape ({self.m},); got {out.shape}")
-        np.copyto(out, cur)
+        out[...] = cur
         return out, src
