@@ -29,17 +29,21 @@ def _cell(s: dict[str, Any]) -> str:
 
 def markdown(res: dict[str, Any]) -> str:
     """Controller-step table: medians [IQR] in µs, ratios, overhead, first-input agreement."""
-    cols = ["ours", "daqp_warm", "daqp_solver_only", "daqp_cold", "osqp_warm"]
+    has_c = all("daqp_c_warm" in c["contenders"] for c in res["cases"])
+    cols = ["ours", "daqp_warm", *(["daqp_c_warm"] if has_c else []), "daqp_solver_only",
+            "daqp_cold", "osqp_warm"]  # fmt: skip
     head = ["case", "n_z", "DAQP bounds + rows", *cols, "ours / daqp_warm",
+            *(["ours / daqp_c_warm"] if has_c else []),
             "ours / daqp_cold", "ours / osqp_warm", "overhead vs daqp_warm",
             "ū₀ = daqp_warm's (1e-6)", "osqp_warm u₀ within 1e-6"]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in res["cases"]:
         st, r, fi = c["contenders"], c["ratio"], c["first_input"]
+        rc = f" | {r['daqp_c_warm']:.2f}" if has_c else ""
         lines.append(
             f"| {c['name']} | {c['qp']['n_z']} | {c['qp']['simple_bounds']} + "
             f"{c['qp']['solver_rows']} | " + " | ".join(_cell(st[k]) for k in cols)
-            + f" | **{r['daqp_warm']:.2f}** | {r['daqp_cold']:.2f} | {r['osqp_warm']:.3f} | "
+            + f" | **{r['daqp_warm']:.2f}**{rc} | {r['daqp_cold']:.2f} | {r['osqp_warm']:.3f} | "
             f"**{c['overhead_us']:.1f} µs** | {100 * fi['daqp_warm']['fraction_within']:.0f} % "
             f"(worst {fi['daqp_warm']['worst']:.0e}) | "
             f"{100 * fi['osqp_warm']['fraction_within']:.0f} % (worst "

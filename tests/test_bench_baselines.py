@@ -68,7 +68,7 @@ def test_raw_baselines_solve_exactly_our_qp(scheme):
     ref = np.array([qp.solve(t).z for t in thetas])
     solved = ~np.isnan(u_ours).any(axis=1)
     assert 20 < solved.sum() <= len(thetas)  # mostly feasible (some infeasible allowed)
-    for name in ("daqp_warm", "daqp_cold", "daqp_solver_only"):
+    for name in ("daqp_warm", "daqp_c_warm", "daqp_cold", "daqp_solver_only"):
         _, Z = bb.BASELINES[name](qp, thetas, starts).run()
         ok = ~np.isnan(Z).any(axis=1)
         np.testing.assert_allclose(Z[ok], ref[ok], atol=1e-8, err_msg=name)
@@ -126,7 +126,7 @@ def test_bench_step_names_every_baseline():
     ctrl = make_controller(d, w)
     res = bb.bench_step(ctrl, episodes(ctrl, d, count=2, steps=20), reps=2, slow_reps=1)
     json.dumps(res)  # JSON-able
-    for b in ("daqp_warm", "daqp_cold", "osqp_warm", "daqp_solver_only"):
+    for b in ("daqp_warm", "daqp_c_warm", "daqp_cold", "osqp_warm", "daqp_solver_only"):
         assert res["ratio"][b] == pytest.approx(
             res["contenders"]["ours"]["median_us"] / res["contenders"][b]["median_us"])
     assert res["first_input"]["daqp_warm"]["fraction_within"] == 1.0

@@ -137,6 +137,7 @@ def run_bench(quick: bool = False, reps: int | None = None) -> dict[str, Any]:
         "episodes_per_s": eps,
         "baselines": {
             "daqp_warm": "DAQP set up once on our solver form, update + warm start",
+            "daqp_c_warm": "the same through DAQP's C API (no Python wrapper): the floor",
             "daqp_solver_only": "the update + solve calls of daqp_warm alone",
             "daqp_cold": "daqp.solve (setup + cold solve) each call, same form",
             "osqp_warm": "OSQP set up once, update + warm start, eps 1e-6, no polishing",

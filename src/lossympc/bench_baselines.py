@@ -9,6 +9,9 @@ A benchmark of the online step compares, on the SAME sequence of QP parameters,
   simple bounds), per call ``f``/bounds from theta (one matrix-vector product into
   preallocated arrays), ``Model.update`` and ``Model.solve`` warm-started from the
   previous working set — DAQP used the normal way, with no lossympc code in the loop;
+* ``daqp_c_warm``: the same DAQP calls through DAQP's C API
+  (:class:`~lossympc.control.daqp_direct.DirectDAQP`, as our step makes them), without
+  the Python wrapper's per-call allocations: the floor of a DAQP step driven from Python;
 * ``daqp_cold``: ``daqp.solve`` on the same form each call (setup, factorization and a
   cold start every time);
 * ``osqp_warm``: OSQP set up once on the same rows (simple bounds as rows of the sparse
@@ -28,7 +31,8 @@ Typical use (what ``lossympc bench`` does per case)::
     res["contenders"]["daqp_warm"]["median_us"], res["ratio"]["daqp_warm"]
 
 or the pieces: :func:`replay` (the QP parameters ``thetas`` of the episode),
-:func:`ours`, :func:`daqp_warm`, :func:`daqp_cold`, :func:`osqp_warm` (each returns a
+:func:`ours`, :func:`daqp_warm`, :func:`daqp_c_warm`, :func:`daqp_cold`,
+:func:`osqp_warm` (each returns a
 :class:`Contender`), :func:`interleave`, :func:`first_inputs`.
 """
 
@@ -46,6 +50,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from lossympc.control import daqp_direct
 from lossympc.control.qp import ParametricQP
 
 __all__ = [
@@ -406,6 +411,64 @@ def daqp_solver_only(
     )
 
 
+def daqp_c_warm(
+    qp: ParametricQP, thetas: np.ndarray, starts: Sequence[int] | None = None
+) -> Contender:
+    """DAQP's C API set up once on ``qp``'s solver form (the calls our step makes, through
+    :class:`~lossympc.control.daqp_direct.DirectDAQP`), per call ``c + M θ`` into the
+    bound vectors DAQP reads, update and warm-started solve, the minimizer copied out:
+    the floor of a DAQP step driven from Python, below ``daqp_warm`` by the wrapper's
+    per-call allocations. Cold calls as in :func:`daqp_warm`.
+    """
+    if not daqp_direct.available():
+        raise ValueError("DAQP's C API is not usable with this daqp (daqp_direct.available)")
+    form = qp.solver_form(simple_bounds=True)
+    if form.empty:
+        raise ValueError("the QP's constraints are inconsistent for every theta; nothing to time")
+    M, c, buf, varying, out = _vectors(form)
+    nz, nu = qp.n_z, form.bu0.size
+    f, bu, bl = buf[:nz], buf[nz : nz + nu], buf[nz + nu :]
+    A = np.array(form.A, order="C")
+    d = daqp_direct.DirectDAQP(np.array(form.H, order="C"), None if form.f_is_zero else f,
+                               A, bu, bl, nu - A.shape[0], qp.eps)  # fmt: skip
+    thetas = np.ascontiguousarray(thetas, dtype=float)
+    T = thetas.shape[0]
+    cold_at = _cold_mask(T, starts)
+
+    def run() -> tuple[np.ndarray, np.ndarray]:
+        times = np.empty(T)
+        Z = np.full((T, nz), np.nan)
+        b = out
+        perf, dot, update, solve, res = time.perf_counter, np.dot, d.update, d.solve, d.result
+        warm, cold_args, sol = d.warm_args, d.cold_args, d.solve_args
+        x = d.x
+        cold = True
+        for k in range(T):
+            th = thetas[k]
+            cold = cold or cold_at[k]
+            t0 = perf()
+            dot(M, th, out=b)
+            b += c
+            flag = update(*(cold_args if cold else warm))
+            if flag >= 0:
+                solve(*sol)
+                flag = res.exitflag
+            z = x.copy()
+            t1 = perf()
+            times[k] = t1 - t0
+            cold = flag != 1
+            if not cold:
+                Z[k] = z
+        return times, Z
+
+    return Contender(
+        "daqp_c_warm",
+        f"DAQP's C API set up once (same form), per call c + M theta, "
+        f"update({', '.join(varying)}) + warm-started solve, no Python wrapper",
+        run,
+    )
+
+
 def daqp_cold(
     qp: ParametricQP, thetas: np.ndarray, starts: Sequence[int] | None = None
 ) -> Contender:
@@ -521,10 +584,15 @@ def osqp_warm(
     )
 
 
+#: The baselines :func:`bench_step` runs by default (``daqp_c_warm`` where DAQP's C API is
+#: usable here).
+DEFAULT_BASELINES = ("daqp_warm", "daqp_c_warm", "daqp_solver_only", "daqp_cold", "osqp_warm")
+
 #: Builders of the raw baselines, by the name the bench JSON uses; each is called as
 #: ``builder(qp, thetas, starts)``.
 BASELINES: dict[str, Callable[..., Contender]] = {
     "daqp_warm": daqp_warm,
+    "daqp_c_warm": daqp_c_warm,
     "daqp_solver_only": daqp_solver_only,
     "daqp_cold": daqp_cold,
     "osqp_warm": osqp_warm,
@@ -586,7 +654,7 @@ def bench_step(
     ep: Episode | Sequence[Episode],
     *,
     reps: int = 20,
-    baselines: Sequence[str] = ("daqp_warm", "daqp_solver_only", "daqp_cold", "osqp_warm"),
+    baselines: Sequence[str] | None = None,
     slow_reps: int | None = None,
     tol: float = 1e-6,
 ) -> dict[str, Any]:
@@ -601,6 +669,8 @@ def bench_step(
     interleaved with ours in a second round of ``slow_reps`` repetitions (default
     ``max(2, reps // 5)``); the fast contenders run ``reps``.
     """
+    if baselines is None:
+        baselines = [b for b in DEFAULT_BASELINES if b != "daqp_c_warm" or daqp_direct.available()]
     eps = _episodes(ep)
     thetas, u_ref = replay(ctrl, eps)
     starts = _starts(eps)
