@@ -98,8 +98,11 @@ def step_vs_N(reps: int, steps: int, horizons: Sequence[int] = HORIZONS,
     ``infeasible_steps`` counts the steps whose QP was infeasible (the controller sent
     nothing): those time DAQP's infeasibility detection, so a fair curve has none."""
     from . import bench_baselines as bb
+    from .control import daqp_direct
 
-    ours, daqp, ratio, qp_sizes, infeasible = [], [], [], [], []
+    use_c = daqp_direct.available()
+    names = ("daqp_warm", "daqp_c_warm") if use_c else ("daqp_warm",)
+    ours, daqp, daqp_c, ratio, ratio_c, qp_sizes, infeasible = [], [], [], [], [], [], []
     for N in horizons:
         ctrl, A, B, x0 = _quadrotor_tube(N)
         w = (B @ np.random.default_rng(N).uniform(-0.5, 0.5, (3, steps))).T
@@ -107,19 +110,28 @@ def step_vs_N(reps: int, steps: int, horizons: Sequence[int] = HORIZONS,
         ep = bb.closed_loop_episode(ctrl, A, B, x0, w)
         _, u0 = bb.replay(ctrl, ep)
         infeasible.append(int(np.isnan(u0).any(axis=1).sum()))
-        res = bb.bench_step(ctrl, ep, reps=reps, baselines=("daqp_warm",))
+        res = bb.bench_step(ctrl, ep, reps=reps, baselines=names)
         ours.append(_from_bench(res["contenders"]["ours"]))
         daqp.append(_from_bench(res["contenders"]["daqp_warm"]))
         ratio.append(float(res["ratio"]["daqp_warm"]))
+        extra = ""
+        if use_c:
+            daqp_c.append(_from_bench(res["contenders"]["daqp_c_warm"]))
+            ratio_c.append(float(res["ratio"]["daqp_c_warm"]))
+            extra = f"  daqp_c_warm {daqp_c[-1]['median']:7.1f} us  ratio {ratio_c[-1]:.2f}"
         log(f"step vs N: N = {N:3d}  ours {ours[-1]['median']:7.1f} us"
-            f"  daqp_warm {daqp[-1]['median']:7.1f} us  ratio {ratio[-1]:.2f}")
+            f"  daqp_warm {daqp[-1]['median']:7.1f} us  ratio {ratio[-1]:.2f}{extra}")
     series = {"ours (tube MPC step)": _series(horizons, ours),
               "daqp_warm (raw DAQP, warm)": _series(horizons, daqp)}
-    note = ("baseline daqp_warm: lossympc.bench_baselines (one DAQP model, same rows and bounds,"
-            " warm-started), interleaved with ours on the same QP parameters")
+    if use_c:
+        series["daqp_c_warm (DAQP C API, warm)"] = _series(horizons, daqp_c)
+    note = ("baselines: lossympc.bench_baselines, one DAQP model set up once on the same rows"
+            " and bounds, warm-started, interleaved with ours on the same QP parameters;"
+            " daqp_warm through daqp.Model, daqp_c_warm through DAQP's C API (the floor)")
     return {"title": "Controller step vs horizon N (6-state quadrotor, tube MPC)",
             "x_name": "N", "x_label": "horizon N", "y_label": "step time (µs)", "unit": "us",
             "x": list(horizons), "series": series, "ratio_vs_daqp_warm": ratio,
+            **({"ratio_vs_daqp_c_warm": ratio_c} if use_c else {}),
             "qp_variables": qp_sizes, "infeasible_steps": infeasible,
             "steps_per_rep": steps, "note": note}
 
