@@ -30,12 +30,14 @@ def _cell(s: dict[str, Any]) -> str:
 def markdown(res: dict[str, Any]) -> str:
     """Controller-step table: medians [IQR] in µs, ratios, overhead, first-input agreement."""
     has_c = all("daqp_c_warm" in c["contenders"] for c in res["cases"])
+    has_sp = all("osqp_sparse_warm" in c["contenders"] for c in res["cases"])
     cols = ["ours", "daqp_warm", *(["daqp_c_warm"] if has_c else []), "daqp_solver_only",
-            "daqp_cold", "osqp_warm"]  # fmt: skip
+            "daqp_cold", "osqp_warm", *(["osqp_sparse_warm"] if has_sp else [])]  # fmt: skip
     head = ["case", "n_z", "DAQP bounds + rows", *cols, "ours / daqp_warm",
             *(["ours / daqp_c_warm"] if has_c else []),
             "ours / daqp_cold", "ours / osqp_warm", "overhead vs daqp_warm",
-            "ū₀ = daqp_warm's (1e-6)", "osqp_warm u₀ within 1e-6"]  # fmt: skip
+            "ū₀ = daqp_warm's (1e-6)", "osqp_warm u₀ within 1e-6",
+            *(["osqp_sparse_warm u₀ within 1e-6"] if has_sp else [])]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in res["cases"]:
         st, r, fi = c["contenders"], c["ratio"], c["first_input"]
@@ -48,6 +50,8 @@ def markdown(res: dict[str, Any]) -> str:
             f"(worst {fi['daqp_warm']['worst']:.0e}) | "
             f"{100 * fi['osqp_warm']['fraction_within']:.0f} % (worst "
             f"{fi['osqp_warm']['worst']:.1e}) |"
+            + (f" {100 * fi['osqp_sparse_warm']['fraction_within']:.0f} % (worst "
+               f"{fi['osqp_sparse_warm']['worst']:.1e}) |" if has_sp else "")
         )
     m = res["machine"]
     lines.append("")

@@ -81,6 +81,11 @@ def test_raw_baselines_solve_exactly_our_qp(scheme):
     _, Z = bb.osqp_warm(qp, thetas, starts, eps_abs=1e-10, eps_rel=1e-10).run()
     both = solved & ~np.isnan(Z).any(axis=1)
     np.testing.assert_allclose(bb.first_inputs(ctrl, thetas, Z)[both], u_ours[both], atol=1e-5)
+    # the uncondensed (sparse, banded) OCP has the same minimizer
+    _, Z = bb.osqp_sparse_warm(ctrl.mpc, thetas, starts, eps_abs=1e-10, eps_rel=1e-10).run()
+    both = solved & ~np.isnan(Z).any(axis=1)
+    assert both.sum() > 0.5 * solved.sum()
+    np.testing.assert_allclose(Z[both], ref[both], atol=1e-5)
 
 
 def test_first_inputs_are_the_controllers_feedback_law():
@@ -126,7 +131,8 @@ def test_bench_step_names_every_baseline():
     ctrl = make_controller(d, w)
     res = bb.bench_step(ctrl, episodes(ctrl, d, count=2, steps=20), reps=2, slow_reps=1)
     json.dumps(res)  # JSON-able
-    for b in ("daqp_warm", "daqp_c_warm", "daqp_cold", "osqp_warm", "daqp_solver_only"):
+    for b in ("daqp_warm", "daqp_c_warm", "daqp_cold", "osqp_warm", "osqp_sparse_warm",
+              "daqp_solver_only"):
         assert res["ratio"][b] == pytest.approx(
             res["contenders"]["ours"]["median_us"] / res["contenders"][b]["median_us"])
     assert res["first_input"]["daqp_warm"]["fraction_within"] == 1.0

@@ -141,6 +141,7 @@ def run_bench(quick: bool = False, reps: int | None = None) -> dict[str, Any]:
             "daqp_solver_only": "the update + solve calls of daqp_warm alone",
             "daqp_cold": "daqp.solve (setup + cold solve) each call, same form",
             "osqp_warm": "OSQP set up once, update + warm start, eps 1e-6, no polishing",
+            "osqp_sparse_warm": "the same on the uncondensed (sparse, banded) OCP",
         },
         "reps": reps,
         "machine": {

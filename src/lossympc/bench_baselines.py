@@ -584,9 +584,135 @@ def osqp_warm(
     )
 
 
+def osqp_sparse_warm(
+    mpc: Any,
+    thetas: np.ndarray,
+    starts: Sequence[int] | None = None,
+    **settings: Any,
+) -> Contender:
+    """OSQP on the uncondensed (sparse, banded) form of the same OCP, OSQP's own best form:
+    variables ``[x̄_0 … x̄_N, ū_0 … ū_{N-1}]``, the dynamics as equality rows, block-
+    diagonal cost, the state/input/terminal polytopes on their own variables, and the
+    initial condition (``x̄_0 = θ``, or ``Hs (θ − x̄_0) <= hs`` in tube mode) as the only
+    rows that depend on θ. Set up once; per call those rows' bounds are written, ``update``
+    and a solve warm-started from the previous iterate (settings as :func:`osqp_warm`).
+    ``mpc`` is the controller's :class:`~lossympc.control.linear_mpc.LinearMPC`; ``out``
+    is the condensed minimizer (``[x̄_0, ū]`` in tube mode, ``ū`` in fixed mode).
+    """
+    n, m, N = mpc.n, mpc.m, mpc.N
+    nx, nv = n * (N + 1), n * (N + 1) + N * m
+    inf = 1e30
+    Pm = sp.block_diag([*([mpc.Q] * N), mpc.P, *([mpc.R] * N)], format="csc")
+
+    def xs(i: int) -> slice:
+        return slice(i * n, (i + 1) * n)
+
+    def us(i: int) -> slice:
+        return slice(nx + i * m, nx + (i + 1) * m)
+
+    rows: list[Any] = []
+    lo: list[np.ndarray] = []
+    hi: list[np.ndarray] = []
+
+    def add(block: Any, low: np.ndarray, up: np.ndarray) -> None:
+        rows.append(sp.csr_matrix(block))
+        lo.append(np.maximum(np.asarray(low, float), -inf))
+        hi.append(np.minimum(np.asarray(up, float), inf))
+
+    for i in range(N):  # x_{i+1} - A x_i - B u_i = 0
+        E = sp.lil_matrix((n, nv))
+        E[:, xs(i + 1)] = np.eye(n)
+        E[:, xs(i)] = -mpc.A
+        E[:, us(i)] = -mpc.B
+        add(E, np.zeros(n), np.zeros(n))
+
+    def on(var: slice, H: np.ndarray, h: np.ndarray) -> None:
+        E = sp.lil_matrix((H.shape[0], nv))
+        E[:, var] = H
+        add(E, np.full(H.shape[0], -inf), h)
+
+    if mpc.X_first is not None:
+        on(xs(0), *mpc.X_first)
+    if mpc.X is not None:
+        for i in range(1, N):
+            on(xs(i), *mpc.X)
+    if mpc.Xf is not None:
+        on(xs(N), *mpc.Xf)
+    if mpc.U is not None:
+        for i in range(N):
+            on(us(i), *mpc.U)
+    first = sum(r.shape[0] for r in rows)
+    tube = mpc.initial == "tube"
+    if tube:  # Hs x_0 >= Hs theta - hs
+        Hs, hs = mpc.S
+        E = sp.lil_matrix((Hs.shape[0], nv))
+        E[:, xs(0)] = Hs
+        add(E, np.zeros(Hs.shape[0]), np.full(Hs.shape[0], inf))
+        Mth, cth = Hs, -np.asarray(hs, float)
+    else:  # x_0 = theta
+        E = sp.lil_matrix((n, nv))
+        E[:, xs(0)] = np.eye(n)
+        add(E, np.zeros(n), np.zeros(n))
+        Mth, cth = np.eye(n), np.zeros(n)
+    Am = sp.vstack(rows, format="csc")
+    lvec, uvec = np.concatenate(lo), np.concatenate(hi)
+    l_th = lvec[first:]
+    u_th = uvec[first:] if not tube else None
+    opts = {
+        "verbose": False, "eps_abs": mpc.qp.eps, "eps_rel": mpc.qp.eps,
+        "eps_prim_inf": mpc.qp.eps, "eps_dual_inf": mpc.qp.eps, "polishing": False,
+        "warm_starting": True, "max_iter": 20000, **settings,
+    }  # fmt: skip
+    solver = osqp.OSQP()
+    solver.setup(sp.triu(Pm, format="csc"), np.zeros(nv), Am, lvec.copy(), uvec.copy(), **opts)
+    keep = np.r_[0:n, nx:nv] if tube else np.r_[nx:nv]
+    thetas = np.ascontiguousarray(thetas, dtype=float)
+    T = thetas.shape[0]
+    cold_at = _cold_mask(T, starts)
+    x0, y0 = np.zeros(nv), np.zeros(Am.shape[0])
+    nz = keep.size
+
+    def run() -> tuple[np.ndarray, np.ndarray]:
+        times = np.empty(T)
+        Z = np.full((T, nz), np.nan)
+        perf, dot, update, solve = time.perf_counter, np.dot, solver.update, solver.solve
+        lt = l_th
+        for k in range(T):
+            th = thetas[k]
+            if cold_at[k]:
+                solver.warm_start(x=x0, y=y0)
+            t0 = perf()
+            dot(Mth, th, out=lt)
+            lt += cth
+            if u_th is None:
+                update(l=lvec)
+            else:
+                u_th[...] = lt
+                update(l=lvec, u=uvec)
+            res = solve(raise_error=False)
+            t1 = perf()
+            times[k] = t1 - t0
+            if res.info.status_val == _OSQP_SOLVED:
+                Z[k] = res.x[keep]
+        return times, Z
+
+    return Contender(
+        "osqp_sparse_warm",
+        f"OSQP set up once on the uncondensed OCP ({nv} variables, {Am.shape[0]} rows, "
+        f"{Am.nnz} nonzeros), update of the initial-condition bounds + warm start, "
+        f"eps {mpc.qp.eps:g}, no polishing",
+        run,
+    )
+
+
+#: Baselines built from the controller's LinearMPC (its uncondensed structure) instead of
+#: its condensed QP; called as ``builder(mpc, thetas, starts)``.
+MPC_BASELINES: dict[str, Callable[..., Contender]] = {"osqp_sparse_warm": osqp_sparse_warm}
+
 #: The baselines :func:`bench_step` runs by default (``daqp_c_warm`` where DAQP's C API is
 #: usable here).
-DEFAULT_BASELINES = ("daqp_warm", "daqp_c_warm", "daqp_solver_only", "daqp_cold", "osqp_warm")
+DEFAULT_BASELINES = ("daqp_warm", "daqp_c_warm", "daqp_solver_only", "daqp_cold", "osqp_warm",
+                     "osqp_sparse_warm")
 
 #: Builders of the raw baselines, by the name the bench JSON uses; each is called as
 #: ``builder(qp, thetas, starts)``.
@@ -676,11 +802,16 @@ def bench_step(
     starts = _starts(eps)
     qp = ctrl.mpc.qp
     mine = ours(ctrl, eps)
-    slow_names = {"daqp_cold", "osqp_warm"}
-    unknown = set(baselines) - set(BASELINES)
+    slow_names = {"daqp_cold", "osqp_warm", "osqp_sparse_warm"}
+    valid = {**BASELINES, **MPC_BASELINES}
+    unknown = set(baselines) - set(valid)
     if unknown:
-        raise ValueError(f"unknown baselines {sorted(unknown)}; valid: {sorted(BASELINES)}")
-    built = {b: BASELINES[b](qp, thetas, starts) for b in baselines}
+        raise ValueError(f"unknown baselines {sorted(unknown)}; valid: {sorted(valid)}")
+    built = {
+        b: BASELINES[b](qp, thetas, starts) if b in BASELINES
+        else MPC_BASELINES[b](ctrl.mpc, thetas, starts)
+        for b in baselines
+    }  # fmt: skip
     fast = [mine] + [built[b] for b in baselines if b not in slow_names]
     stats, times, out = interleave(fast, reps=reps)
     slow = [built[b] for b in baselines if b in slow_names]

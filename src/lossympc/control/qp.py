@@ -643,8 +643,8 @@ class ParametricQP:
         ok = z is not None
         if not ok:
             z = np.full(self.n_z, np.nan)
-        elif math.isnan(fval):  # DAQP reports no objective for f = None
-            fval = self.objective(z, theta)
+        elif math.isnan(fval):  # DAQP reports none for f = None (a zero linear term)
+            fval = 0.5 * float(z @ self.H.dot(z))
         return QPResult(z, status, ok, iters, time.perf_counter() - t0, fval)
 
     @property
