@@ -297,7 +297,6 @@ class RealTimePlant:
                     receive(got[0], got[2])
 
         done, interrupted = 0, False
-        tmp = np.empty(n)
         try:
             for k in range(steps):
                 t_k = t0 + k * dt
@@ -308,8 +307,8 @@ class RealTimePlant:
                 miss[k] = start > dl
                 state.update(current=k, deadline=dl, after=start, got=None)
                 xk = x[k]
-                if r.output_feedback:
-                    y[k] = r.C @ xk + v[k]  # type: ignore[index]
+                if r.output_feedback:  # the simulator's arithmetic (lossympc.sim.affine)
+                    r.sensor_map.one(xk, None, v[k], y[k])  # type: ignore[index]
                 else:
                     y[k] = xk
                 data, seq = plant_packet(ACK, k, None)
@@ -333,10 +332,7 @@ class RealTimePlant:
                 src[k] = source.value
                 acks.append(Ack(k, source.value, u[k].copy()))
                 del acks[: -self.history]
-                np.dot(r.A, xk, out=x[k + 1])
-                np.dot(r.B, u[k], out=tmp)
-                x[k + 1] += tmp
-                x[k + 1] += w[k]
+                r.plant_map.one(xk, u[k], w[k], x[k + 1])  # x+ = A x + B u + w, as simulated
                 done = k + 1
         except KeyboardInterrupt:
             interrupted = True

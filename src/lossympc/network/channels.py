@@ -16,6 +16,10 @@ Every model is a frozen dataclass with
 - ``expected_drop_rate()``: the long-run fraction of lost packets.
 - ``to_spec()``: a table that :func:`channel_from_spec` turns back into the model.
 
+:func:`sample_batch` draws the patterns of many episodes, one generator each, row ``r``
+equal to ``sample(steps, rngs[r])``; :class:`Bounded` and :class:`Bernoulli` do the
+work after the draws with array operations over all rows (the draws are the same).
+
 Run-length conventions used by :func:`run_lengths` and :func:`respects_bounds`:
 a sequence respects ``(tau, T)`` iff it is a prefix of an infinite sequence that
 satisfies Assumption 1; i.e. every dropout run (the first and the last included)
@@ -30,7 +34,7 @@ from __future__ import annotations
 import math
 import numbers
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -55,6 +59,7 @@ __all__ = [
     "drop_rate",
     "respects_bounds",
     "run_lengths",
+    "sample_batch",
 ]
 
 #: Default ``p`` of :class:`Bounded`: for ``tau=2, T=3`` the long-run drop rate is
@@ -161,6 +166,39 @@ def _emit(
         lengths[last] -= ends[last] - remaining
     pieces.append(np.repeat(np.tile(pattern, size)[: lengths.size], lengths))
     return max(remaining - int(ends[-1]), 0)
+
+
+def _lay_out(pattern: np.ndarray, lengths: np.ndarray, steps: int) -> np.ndarray:
+    """``(b, steps)``: row ``r`` is the runs ``lengths[r]`` (alternating ``pattern``), cut
+    to ``steps``; each row's lengths must add up to at least ``steps`` (what :func:`_emit`
+    builds from one chunk)."""
+    b, runs = lengths.shape
+    if b == 0 or steps == 0:
+        return np.ones((b, steps), dtype=bool)
+    ends = np.minimum(np.cumsum(lengths, axis=1), steps)
+    cut = np.diff(ends, axis=1, prepend=0)
+    return np.repeat(np.tile(pattern, b * runs // 2), cut.ravel()).reshape(b, steps)
+
+
+def _rows(channel: Channel, steps: int, rngs: Iterable[np.random.Generator]) -> np.ndarray:
+    rows = [channel.sample(steps, rng) for rng in rngs]
+    return np.stack(rows) if rows else np.ones((0, steps), dtype=bool)
+
+
+def sample_batch(
+    channel: Channel, steps: int, rngs: Iterable[np.random.Generator]
+) -> np.ndarray:
+    """The reception patterns of many episodes, ``(b, steps)`` bool: row ``r`` is
+    ``channel.sample(steps, rngs[r])``, bit for bit.
+
+    ``rngs`` is consumed in order, each generator's draws made before the next one is
+    taken, so an iterator may hand out one generator re-seeded for each row. Models with
+    a ``sample_batch`` method use it; any other model is sampled row by row.
+    """
+    batch = getattr(channel, "sample_batch", None)
+    if batch is not None:
+        return batch(steps, rngs)
+    return _rows(channel, steps, rngs)
 
 
 def _chunks():
@@ -302,6 +340,28 @@ class Bounded:
                 break
         return np.concatenate(pieces)
 
+    def sample_batch(self, steps: int, rngs: Iterable[np.random.Generator]) -> np.ndarray:
+        """``(b, steps)``: row ``r`` is ``sample(steps, rngs[r])`` (see :func:`sample_batch`).
+
+        When one chunk of runs covers ``steps`` for certain (``steps <= 64 (tau + 1)``),
+        each row is one chunk's draws and the runs are laid out for all rows at once.
+        """
+        steps = _int(steps, "steps", 0, ChannelError)
+        tau, T, p, size = self.tau, self.T, self.p, _FIRST_CHUNK
+        if steps == 0 or T == 0 or p == 0.0 or p == 1.0 or steps > size * (tau + 1):
+            return _rows(self, steps, rngs)
+        received, dropped = [], []
+        for rng in rngs:
+            _steps_rng(steps, rng)
+            received.append(rng.geometric(p, size=size))
+            dropped.append(rng.geometric(1.0 - p, size=size))
+        b = len(received)
+        lengths = np.empty((b, 2 * size), dtype=np.int64)
+        if b:
+            lengths[:, 0::2] = np.minimum(np.stack(received), steps) + (tau - 1)
+            lengths[:, 1::2] = np.minimum(np.stack(dropped), T)
+        return _lay_out(_RD, lengths, steps)
+
     @property
     def design_bounds(self) -> tuple[int, int]:
         """``(tau, T)``."""
@@ -336,6 +396,17 @@ class Bernoulli:
         """Reception pattern: step k received iff ``U_k >= p``, ``U_k ~ U[0, 1)``."""
         steps = _steps_rng(steps, rng)
         return rng.random(steps) >= self.p
+
+    def sample_batch(self, steps: int, rngs: Iterable[np.random.Generator]) -> np.ndarray:
+        """``(b, steps)``: row ``r`` is ``sample(steps, rngs[r])`` (see :func:`sample_batch`)."""
+        steps = _int(steps, "steps", 0, ChannelError)
+        rows = []
+        for rng in rngs:
+            _steps_rng(steps, rng)
+            rows.append(rng.random(steps))
+        if not rows:
+            return np.ones((0, steps), dtype=bool)
+        return np.stack(rows) >= self.p
 
     @property
     def design_bounds(self) -> tuple[int, int] | None:

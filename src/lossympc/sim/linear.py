@@ -36,7 +36,7 @@ delivered step ``k``'s packet; if the OCP was infeasible nothing was sent and
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +45,9 @@ import numpy as np
 
 from lossympc.control.controllers import MPCController, make_controller
 from lossympc.errors import LossyMPCError
-from lossympc.network.channels import Channel, channel_from_spec
+from lossympc.network.channels import Channel, channel_from_spec, sample_batch
+from lossympc.sim.affine import AffineMap
+from lossympc.sim.streams import EpisodeStreams
 
 __all__ = [
     "STREAMS",
@@ -147,6 +149,23 @@ class SetSampler:
             )
         return cls(A, b, lower, upper, is_box, vertices, mode)
 
+    def sample_batch(
+        self, rngs: Iterable[np.random.Generator], count: int, out: np.ndarray
+    ) -> None:
+        """``out[r] = sample(rngs[r], count)`` for each generator in turn (``out`` is
+        ``(b, count, d)``; ``rngs`` consumed in order, each used before the next is
+        taken). A uniform box is drawn into ``out`` and scaled for all rows at once."""
+        if self.center is None and self.mode == "uniform" and self.is_box:
+            r = -1
+            for r, rng in enumerate(rngs):
+                rng.random(out=out[r])
+            if r >= 0:
+                out[: r + 1] *= self.upper - self.lower
+                out[: r + 1] += self.lower
+            return
+        for r, rng in enumerate(rngs):
+            out[r] = self.sample(rng, count)
+
     def sample(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """``(count, d)`` points; the draws depend only on ``rng`` and ``count``."""
         d = self.lower.size
@@ -181,6 +200,14 @@ class EpisodeRunner:
 
     ``controller_factory(design, scenario)`` builds the controller (default
     :func:`~lossympc.control.controllers.make_controller`); or pass ``controller``.
+
+    :meth:`run_many` runs up to ``lanes`` episodes in lock-step (default
+    :data:`DEFAULT_LANES`), each lane with its own controller and actuator buffer, built
+    with the factory when a call first needs it (never more than the call's episodes) and
+    reset at the start of every episode; lane 0 is :attr:`controller` and :attr:`buffer`.
+    With ``controller`` given there is one lane (episodes one after another). Results do
+    not depend on ``lanes``: an episode's draws are its own, the controllers start cold,
+    and the plant's arithmetic is row by row (:mod:`lossympc.sim.affine`).
     """
 
     def __init__(
@@ -190,12 +217,22 @@ class EpisodeRunner:
         controller_factory: ControllerFactory | None = None,
         *,
         controller: MPCController | None = None,
+        lanes: int | None = None,
     ) -> None:
         self.scenario, self.design = scenario, design
+        if lanes is not None and (_nonneg_int(lanes, "lanes") < 1):
+            raise SimulationError(f"lanes must be an integer >= 1; got {lanes!r}")
         if controller is None:
-            controller = (controller_factory or make_controller)(design, scenario)
+            self._factory: ControllerFactory | None = controller_factory or make_controller
+            controller = self._factory(design, scenario)
+            self._max_lanes = DEFAULT_LANES if lanes is None else int(lanes)
+        else:
+            self._factory = None
+            self._max_lanes = 1
         self.controller = controller
         self.buffer = controller.make_buffer()
+        self._lanes = [_Lane(controller, self.buffer)]
+        self._streams = EpisodeStreams(len(STREAMS))
         self.sensor: Channel = channel_from_spec(scenario.sensor)
         self.actuator: Channel = channel_from_spec(scenario.actuator)
         self.A = np.asarray(scenario.A, float)
@@ -225,7 +262,10 @@ class EpisodeRunner:
         self.e0 = np.zeros(self.n) if e0 is None else np.asarray(e0, float)
         self.xhat0 = self.x0 - self.e0
         self.steps = int(scenario.steps)
-        self._scratches: dict[int, _Scratch] = {}
+        #: ``x+ = A x + B u + w`` and ``y = C x + v`` as every loop evaluates them
+        self.plant_map = AffineMap(self.A, self.B)
+        self.sensor_map = AffineMap(self.C)
+        self._scratches: dict[tuple[int, int], _Scratch] = {}
 
     def run(self, seed: int, episode: int, steps: int | None = None) -> dict[str, Any]:
         """Simulate one episode; returns the recorded arrays (see the module docstring)."""
@@ -243,6 +283,10 @@ class EpisodeRunner:
         ``(E, steps, n)``, ``x_final`` ``(E, n)``, ``u_source`` ``(E, steps)``, ...) and
         ``"episode"``, the indices as int64. Episode ``i`` gives the same values as
         ``run(seed, i)`` whatever else is in ``episodes``.
+
+        The episodes run in lock-step, up to :attr:`lanes` at a time (see the class
+        docstring): per step, each lane's controller and actuator buffer in turn, then the
+        plant and the sensors of all lanes at once (:class:`~lossympc.sim.affine.AffineMap`).
         """
         steps = self.steps if steps is None else _nonneg_int(steps, "steps")
         seed = _nonneg_int(seed, "seed")
@@ -262,45 +306,97 @@ class EpisodeRunner:
             "solve_time": np.empty((E, steps)),
             "step_time": np.empty((E, steps)),
         }
-        source: list[list[str]] = []
-        status: list[list[str]] = []
-        for e, ep in enumerate(eps):
-            src, st = self._episode(out, e, seed, ep, steps)
-            source.append(src)
-            status.append(st)
-        out["u_source"] = np.array(source, dtype="<U8").reshape(E, steps)
-        out["status"] = np.array(status, dtype=str).reshape(E, steps)
+        lanes = self._grow_lanes(E)
+        L = len(lanes)
+        self._streams.prepare(seed, eps)
+        sources: list[np.ndarray] = []
+        statuses: list[np.ndarray] = []
+        for start in range(0, E, L):
+            block = eps[start : start + L]
+            src, st = self._block(out, start, block, lanes[: len(block)], steps)
+            sources.append(src)
+            statuses.append(st)
+        if E == 0:
+            out["u_source"] = np.empty((0, steps), dtype="<U8")
+            out["status"] = np.array([], dtype=str).reshape(0, steps)
+        else:
+            out["u_source"] = np.concatenate(sources).astype("<U8", copy=False)
+            out["status"] = np.concatenate(statuses)
         out["episode"] = np.array(eps, dtype=np.int64)
         return out
 
-    def _scratch(self, steps: int) -> _Scratch:
-        sc = self._scratches.get(steps)
+    @property
+    def lanes(self) -> int:
+        """Most episodes run in lock-step (1 when the runner was given one ``controller``)."""
+        return self._max_lanes
+
+    def _grow_lanes(self, episodes: int) -> list[_Lane]:
+        """The lanes for a call of ``episodes`` episodes (built once, kept for later calls).
+
+        A lane costs one controller (about 5 ms for thesis-ch2, mostly the QP's set-up), so
+        a call builds no more than it has episodes.
+        """
+        want = min(self._max_lanes, max(episodes, 1))
+        while len(self._lanes) < want:
+            ctrl = self._factory(self.design, self.scenario)  # type: ignore[misc]
+            if ctrl.output_feedback != self.output_feedback:
+                raise SimulationError(
+                    "the controller factory built controllers of different kinds "
+                    "(output feedback and state feedback); it must build the same one"
+                )
+            self._lanes.append(_Lane(ctrl, ctrl.make_buffer()))
+        if len(self._lanes) > want:
+            return self._lanes[:want]
+        return self._lanes
+
+    def _scratch(self, steps: int, lanes: int) -> _Scratch:
+        sc = self._scratches.get((steps, lanes))
         if sc is None:
-            sc = self._scratches[steps] = _Scratch(steps, self.n, self.m, self.p)
+            sc = self._scratches[(steps, lanes)] = _Scratch(steps, lanes, self.n, self.m, self.p)
         return sc
 
-    def _episode(
-        self, out: dict[str, np.ndarray], e: int, seed: int, episode: int, steps: int
-    ) -> tuple[list[str], list[str]]:
-        """Episode ``episode`` into row ``e`` of ``out``; returns its sources and statuses.
+    def _draws(
+        self, start: int, episodes: list[int], steps: int, sc: _Scratch
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Episodes ``episodes`` (the call's ``start:start+b``, streams prepared): their
+        link patterns ((b, steps) bool), and ``w``, ``v`` into the
+        scratch's ``(lanes, steps, .)`` slabs; every draw as :func:`episode_rngs` gives it
+        (:class:`~lossympc.sim.streams.EpisodeStreams`, stream by stream)."""
+        b = len(episodes)
+        each = self._streams.each
+        stop = start + b
+        s_ok = sample_batch(self.sensor, steps, each(0, start, stop))
+        a_ok = sample_batch(self.actuator, steps, each(1, start, stop))
+        self.w_sampler.sample_batch(each(2, start, stop), steps, sc.w[:b])
+        if self.v_sampler is not None:
+            self.v_sampler.sample_batch(each(3, start, stop), steps, sc.v[:b])
+        return s_ok, a_ok
 
-        The hot loop: no allocation or validation per step; the rows it writes are views
-        built once per runner (:class:`_Scratch`), copied into ``out`` after the episode.
-        The plant update keeps the order ``(A x + B u) + w`` (results identical for a seed).
+    def _block(
+        self,
+        out: dict[str, np.ndarray],
+        start: int,
+        episodes: list[int],
+        lanes: list[_Lane],
+        steps: int,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Episodes ``episodes`` in lock-step into rows ``start:start+b`` of ``out``;
+        returns their ``u_source`` and ``status`` arrays ((b, steps)).
+
+        The hot loop allocates and validates nothing per lane: it writes into row views of
+        the scratch slabs built once per runner (:class:`_Scratch`).
         """
-        rngs = episode_rngs(seed, episode)
-        s_ok = self.sensor.sample(steps, rngs["sensor"])
-        a_ok = self.actuator.sample(steps, rngs["actuator"])
-        w = list(self.w_sampler.sample(rngs["w"], steps))
-        of = self.output_feedback
-        v = list(self.v_sampler.sample(rngs["v"], steps)) if of else None  # type: ignore[union-attr]
-        out["y_received"][e] = s_ok
-        out["u_received"][e] = a_ok
-        s_list, a_list = s_ok.tolist(), a_ok.tolist()
+        b = len(episodes)
+        sc = self._scratch(steps, self._max_lanes)
+        s_ok, a_ok = self._draws(start, episodes, steps, sc)
+        rows = slice(start, start + b)
+        out["y_received"][rows] = s_ok
+        out["u_received"][rows] = a_ok
+        s_steps, a_steps = s_ok.T.tolist(), a_ok.T.tolist()
 
-        sc = self._scratch(steps)
-        xr, xhr, xbr, ur, yr = sc.x_rows, sc.xhat_rows, sc.xbar_rows, sc.u_rows, sc.y_rows
-        tmp = sc.tmp
+        X, XH, XB, U, Y, W, V = sc.x, sc.xhat, sc.xbar, sc.u, sc.y, sc.w, sc.v
+        of = self.output_feedback
+        y_rows = sc.y_rows if of else sc.x_rows
         feasible: list[bool] = []
         solve_time: list[float] = []
         step_time: list[float] = []
@@ -308,67 +404,98 @@ class EpisodeRunner:
         status: list[str] = []
         add_feasible, add_solve, add_step = feasible.append, solve_time.append, step_time.append
         add_source, add_status = source.append, status.append
-
-        ctrl, buf = self.controller, self.buffer
-        ctrl_step, applied, buf_step = ctrl.step, ctrl.applied, buf.step
-        A, B, C = self.A, self.B, self.C
-        dot, perf = np.dot, time.perf_counter
-        ctrl.reset(self.xhat0)
-        buf.reset()
-        xr[0][...] = self.x0
+        calls = [(ln.step, ln.applied, ln.buf_step, ln.ctrl) for ln in lanes]
+        for ln in lanes:
+            ln.ctrl.reset(self.xhat0)
+            ln.buffer.reset()
+        X[0, :b] = self.x0
+        plant, sensor_map, perf = self.plant_map, self.sensor_map, time.perf_counter
+        vector = b >= _VECTOR_LANES
+        tmp_n, tmp_p = sc.tmp_n[:b], sc.tmp_p[:b]
         for k in range(steps):
-            xk, uk = xr[k], ur[k]
-            if of:
-                yk = yr[k]
-                dot(C, xk, out=yk)
-                yk += v[k]  # type: ignore[index]
+            if of:  # y = C x + v for every lane
+                if vector:
+                    sensor_map.rows(X[k, :b], None, V[:b, k], Y[k, :b], tmp_p)
+                else:
+                    for xr, vr, yr in zip(sc.x_rows[k][:b], V[:b, k], sc.y_rows[k], strict=False):
+                        sensor_map.one(xr, None, vr, yr)
+            for (c_step, c_applied, b_step, ctrl), yk, s_in, a_in, xhk, uk, xbk in zip(
+                calls, y_rows[k], s_steps[k], a_steps[k], sc.xhat_rows[k], sc.u_rows[k],
+                sc.xbar_rows[k], strict=False,
+            ):  # fmt: skip
+                t0 = perf()
+                packet = c_step(yk if s_in else None)
+                t1 = perf()
+                xhk[...] = ctrl.xhat
+                src = b_step(packet if a_in else None, out=uk)[1]
+                t2 = perf()
+                c_applied(uk, src)
+                add_step((t1 - t0) + (perf() - t2))
+                xbk[...] = ctrl.xbar
+                add_feasible(ctrl.feasible)
+                add_solve(ctrl.solve_time)
+                add_status(ctrl.status)
+                add_source(src)
+            if vector:
+                plant.rows(X[k, :b], U[k, :b], W[:b, k], X[k + 1, :b], tmp_n)
             else:
-                yk = xk  # state feedback: y = x (copied into y after the episode)
-            t0 = perf()
-            packet = ctrl_step(yk if s_list[k] else None)
-            t1 = perf()
-            xhr[k][...] = ctrl.xhat
-            _, src = buf_step(packet if a_list[k] else None, out=uk)
-            t2 = perf()
-            applied(uk, src)
-            add_step((t1 - t0) + (perf() - t2))
-            xbr[k][...] = ctrl.xbar
-            add_feasible(ctrl.feasible)
-            add_solve(ctrl.solve_time)
-            add_status(ctrl.status)
-            add_source(src)
-            xn = xr[k + 1]
-            dot(A, xk, out=xn)
-            dot(B, uk, out=tmp)
-            xn += tmp
-            xn += w[k]
-        xhr[steps][...] = ctrl.xhat
-        out["x"][e] = sc.x[:steps]
-        out["x_final"][e] = sc.x[steps]
-        out["xhat"][e] = sc.xhat[:steps]
-        out["xhat_final"][e] = sc.xhat[steps]
-        out["xbar"][e] = sc.xbar
-        out["u"][e] = sc.u
-        out["y"][e] = sc.y if of else sc.x[:steps]
-        out["feasible"][e] = feasible
-        out["solve_time"][e] = solve_time
-        out["step_time"][e] = step_time
-        return source, status
+                for xr, ur, wr, xn in zip(sc.x_rows[k], sc.u_rows[k], W[:b, k],
+                                          sc.x_rows[k + 1][:b], strict=False):  # fmt: skip
+                    plant.one(xr, ur, wr, xn)
+        for r, ln in enumerate(lanes):
+            XH[steps, r] = ln.ctrl.xhat
+        swap = np.swapaxes
+        out["x"][rows] = swap(X[:steps, :b], 0, 1)
+        out["x_final"][rows] = X[steps, :b]
+        out["xhat"][rows] = swap(XH[:steps, :b], 0, 1)
+        out["xhat_final"][rows] = XH[steps, :b]
+        out["xbar"][rows] = swap(XB[:, :b], 0, 1)
+        out["u"][rows] = swap(U[:, :b], 0, 1)
+        out["y"][rows] = swap((Y if of else X[:steps])[:, :b], 0, 1)
+        out["feasible"][rows] = np.array(feasible, dtype=bool).reshape(steps, b).T
+        out["solve_time"][rows] = np.array(solve_time).reshape(steps, b).T
+        out["step_time"][rows] = np.array(step_time).reshape(steps, b).T
+        src_arr = np.array(source, dtype="<U8").reshape(steps, b).T
+        st_arr = np.array(status, dtype=str).reshape(steps, b).T
+        return src_arr, st_arr
+
+
+#: Fewest lanes for which the plant and the sensors are evaluated with array operations
+#: (fewer: row by row with Python floats; the same bits either way).
+_VECTOR_LANES = 4
+#: Default most episodes in lock-step (the per-step array operations cost about 10 us,
+#: shared by the lanes; each lane costs one controller).
+DEFAULT_LANES = 32
+
+
+class _Lane:
+    """One lane: a controller, its actuator buffer and their bound methods."""
+
+    def __init__(self, ctrl: MPCController, buffer: Any) -> None:
+        self.ctrl, self.buffer = ctrl, buffer
+        self.step, self.applied, self.buf_step = ctrl.step, ctrl.applied, buffer.step
 
 
 class _Scratch:
-    """One episode's state rows, and a view of each row made once (the hot loop indexes
-    Python lists of views instead of slicing arrays)."""
+    """The state slabs of one block, ``(steps[+1], lanes, .)``, and a view of each
+    lane's row at each step, made once (the hot loop indexes Python lists of views
+    instead of slicing arrays)."""
 
-    def __init__(self, steps: int, n: int, m: int, p: int) -> None:
-        self.x = np.zeros((steps + 1, n))
-        self.xhat = np.zeros((steps + 1, n))
-        self.xbar = np.zeros((steps, n))
-        self.u = np.zeros((steps, m))
-        self.y = np.zeros((steps, p))
-        self.tmp = np.zeros(n)
-        self.x_rows, self.xhat_rows = list(self.x), list(self.xhat)
-        self.xbar_rows, self.u_rows, self.y_rows = list(self.xbar), list(self.u), list(self.y)
+    def __init__(self, steps: int, lanes: int, n: int, m: int, p: int) -> None:
+        self.x = np.zeros((steps + 1, lanes, n))
+        self.xhat = np.zeros((steps + 1, lanes, n))
+        self.xbar = np.zeros((steps, lanes, n))
+        self.u = np.zeros((steps, lanes, m))
+        self.y = np.zeros((steps, lanes, p))
+        self.w = np.zeros((lanes, steps, n))  # as drawn: episode by episode
+        self.v = np.zeros((lanes, steps, p))
+        self.tmp_n = np.zeros((lanes, n))
+        self.tmp_p = np.zeros((lanes, p))
+        self.x_rows = [list(s) for s in self.x]
+        self.xhat_rows = [list(s) for s in self.xhat]
+        self.xbar_rows = [list(s) for s in self.xbar]
+        self.u_rows = [list(s) for s in self.u]
+        self.y_rows = [list(s) for s in self.y]
 
 
 def check_initial_feasibility(runner: EpisodeRunner) -> None:
