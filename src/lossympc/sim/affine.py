@@ -17,6 +17,8 @@ plant (:mod:`lossympc.netloop.plant`) both use it, so their runs stay identical.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 __all__ = ["AffineMap"]
@@ -40,8 +42,9 @@ class AffineMap:
         # columns, for the batch: out[:, i] += a[:, j] * M1[i, j]
         self._c1 = [np.ascontiguousarray(M1[:, j]) for j in range(self.n1)]
         self._c2 = [np.ascontiguousarray(M2[:, j]) for j in range(self.n2)]
-        # rows as Python floats, for one row
-        self._rows = [(r1, r2) for r1, r2 in zip(M1.tolist(), M2.tolist(), strict=True)]
+        # one row: a function written for these matrices, the coefficients bound as Python
+        # floats, each output one expression evaluated left to right (the order above)
+        self.one = _row_function(M1, M2)
 
     def rows(self, a: np.ndarray, b: np.ndarray | None, c: np.ndarray, out: np.ndarray,
              tmp: np.ndarray) -> None:  # fmt: skip
@@ -64,15 +67,42 @@ class AffineMap:
         out += c
 
     def one(self, a: np.ndarray, b: np.ndarray | None, c: np.ndarray, out: np.ndarray) -> None:
-        """One row: ``out = M1 a + M2 b + c`` (1-D arrays), the same bits as :meth:`rows`."""
-        xs = a.tolist()
-        us = [] if b is None else b.tolist()
-        res = []
-        for (r1, r2), ci in zip(self._rows, c.tolist(), strict=True):
-            acc = r1[0] * xs[0] if r1 else 0.0
-            for j in range(1, len(r1)):
-                acc += r1[j] * xs[j]
-            for j in range(len(r2)):
-                acc += r2[j] * us[j]
-            res.append(acc + ci)
-        out[...] = res
+        """One row: ``out = M1 a + M2 b + c`` (1-D arrays), the same bits as :meth:`rows`.
+
+        (Replaced per instance by a function written for the matrices, see
+        :func:`_row_function`.)
+        """
+        raise NotImplementedError  # pragma: no cover
+
+
+def _row_function(M1: np.ndarray, M2: np.ndarray) -> Any:
+    """``one(a, b, c, out)`` for ``M1``, ``M2``: ``out[i] = k_i0*a0 + k_i1*a1 + ... +
+    l_i0*b0 + ... + c_i``, Python evaluating each sum left to right with the coefficients
+    as bound floats (exact), as :meth:`AffineMap.rows` does with arrays."""
+    r, n1 = M1.shape
+    n2 = M2.shape[1]
+    names: dict[str, float] = {}
+    exprs = []
+    for i in range(r):
+        terms = []
+        for j in range(n1):
+            names[f"k{i}_{j}"] = float(M1[i, j])
+            terms.append(f"k{i}_{j} * a{j}")
+        for j in range(n2):
+            names[f"l{i}_{j}"] = float(M2[i, j])
+            terms.append(f"l{i}_{j} * b{j}")
+        terms.append(f"c{i}")
+        if n1 == 0:
+            terms.insert(0, "0.0")
+        exprs.append(" + ".join(terms))
+    unpack = []
+    if n1:
+        unpack.append(f"    {', '.join(f'a{j}' for j in range(n1))}, = a.tolist()")
+    if n2:
+        unpack.append(f"    {', '.join(f'b{j}' for j in range(n2))}, = b.tolist()")
+    unpack.append(f"    {', '.join(f'c{i}' for i in range(r))}, = c.tolist()")
+    src = "def one(a, b, c, out):\n" + "\n".join(unpack) + "\n"
+    src += f"    out[...] = ({', '.join(exprs)},)\n"
+    namespace: dict[str, Any] = dict(names)
+    exec(compile(src, "<lossympc.sim.affine row>", "exec"), namespace)  # noqa: S102
+    return namespace["one"]

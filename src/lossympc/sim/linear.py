@@ -45,6 +45,7 @@ import numpy as np
 
 from lossympc.control.controllers import MPCController, make_controller
 from lossympc.errors import LossyMPCError
+from lossympc.network.buffer import Source
 from lossympc.network.channels import Channel, channel_from_spec, sample_batch
 from lossympc.sim.affine import AffineMap
 from lossympc.sim.streams import EpisodeStreams
@@ -266,6 +267,7 @@ class EpisodeRunner:
         self.plant_map = AffineMap(self.A, self.B)
         self.sensor_map = AffineMap(self.C)
         self._scratches: dict[tuple[int, int], _Scratch] = {}
+        self._draw_scratch: dict[tuple[int, int], _Draws] = {}
 
     def run(self, seed: int, episode: int, steps: int | None = None) -> dict[str, Any]:
         """Simulate one episode; returns the recorded arrays (see the module docstring)."""
@@ -311,11 +313,17 @@ class EpisodeRunner:
         self._streams.prepare(seed, eps)
         sources: list[np.ndarray] = []
         statuses: list[np.ndarray] = []
-        for start in range(0, E, L):
-            block = eps[start : start + L]
-            src, st = self._block(out, start, block, lanes[: len(block)], steps)
-            sources.append(src)
-            statuses.append(st)
+        G = L * -(-_DRAW_GROUP // L)  # episodes drawn together: a multiple of the lanes
+        for g0 in range(0, E, G):
+            g = min(G, E - g0)
+            draws = self._draws(g0, g, steps)
+            out["y_received"][g0 : g0 + g] = draws.s_ok[:g]
+            out["u_received"][g0 : g0 + g] = draws.a_ok[:g]
+            for b0 in range(0, g, L):
+                b = min(L, g - b0)
+                src, st = self._block(out, g0 + b0, lanes[:b], steps, draws, b0)
+                sources.append(src)
+                statuses.append(st)
         if E == 0:
             out["u_source"] = np.empty((0, steps), dtype="<U8")
             out["status"] = np.array([], dtype=str).reshape(0, steps)
@@ -355,46 +363,47 @@ class EpisodeRunner:
             sc = self._scratches[(steps, lanes)] = _Scratch(steps, lanes, self.n, self.m, self.p)
         return sc
 
-    def _draws(
-        self, start: int, episodes: list[int], steps: int, sc: _Scratch
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Episodes ``episodes`` (the call's ``start:start+b``, streams prepared): their
-        link patterns ((b, steps) bool), and ``w``, ``v`` into the
-        scratch's ``(lanes, steps, .)`` slabs; every draw as :func:`episode_rngs` gives it
+    def _draws(self, start: int, count: int, steps: int) -> _Draws:
+        """Episodes ``start:start+count`` of the call (streams prepared): their link
+        patterns and ``w``, ``v``, every draw as :func:`episode_rngs` gives it
         (:class:`~lossympc.sim.streams.EpisodeStreams`, stream by stream)."""
-        b = len(episodes)
+        key = (steps, max(count, _DRAW_GROUP))
+        dr = self._draw_scratch.get(key)
+        if dr is None:
+            dr = self._draw_scratch[key] = _Draws(key[1], steps, self.n, self.p)
         each = self._streams.each
-        stop = start + b
-        s_ok = sample_batch(self.sensor, steps, each(0, start, stop))
-        a_ok = sample_batch(self.actuator, steps, each(1, start, stop))
-        self.w_sampler.sample_batch(each(2, start, stop), steps, sc.w[:b])
+        stop = start + count
+        dr.s_ok[:count] = sample_batch(self.sensor, steps, each(0, start, stop))
+        dr.a_ok[:count] = sample_batch(self.actuator, steps, each(1, start, stop))
+        self.w_sampler.sample_batch(each(2, start, stop), steps, dr.w[:count])
         if self.v_sampler is not None:
-            self.v_sampler.sample_batch(each(3, start, stop), steps, sc.v[:b])
-        return s_ok, a_ok
+            self.v_sampler.sample_batch(each(3, start, stop), steps, dr.v[:count])
+        return dr
 
     def _block(
         self,
         out: dict[str, np.ndarray],
         start: int,
-        episodes: list[int],
         lanes: list[_Lane],
         steps: int,
+        draws: _Draws,
+        d0: int,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Episodes ``episodes`` in lock-step into rows ``start:start+b`` of ``out``;
-        returns their ``u_source`` and ``status`` arrays ((b, steps)).
+        """``b = len(lanes)`` episodes in lock-step into rows ``start:start+b`` of ``out``,
+        their draws rows ``d0:d0+b`` of ``draws``; returns their ``u_source`` and
+        ``status`` arrays ((b, steps)).
 
         The hot loop allocates and validates nothing per lane: it writes into row views of
         the scratch slabs built once per runner (:class:`_Scratch`).
         """
-        b = len(episodes)
+        b = len(lanes)
         sc = self._scratch(steps, self._max_lanes)
-        s_ok, a_ok = self._draws(start, episodes, steps, sc)
         rows = slice(start, start + b)
-        out["y_received"][rows] = s_ok
-        out["u_received"][rows] = a_ok
-        s_steps, a_steps = s_ok.T.tolist(), a_ok.T.tolist()
+        s_steps = draws.s_ok[d0 : d0 + b].T.tolist()
+        a_steps = draws.a_ok[d0 : d0 + b].T.tolist()
 
-        X, XH, XB, U, Y, W, V = sc.x, sc.xhat, sc.xbar, sc.u, sc.y, sc.w, sc.v
+        X, XH, XB, U, Y = sc.x, sc.xhat, sc.xbar, sc.u, sc.y
+        W, V = draws.w[d0 : d0 + b], draws.v[d0 : d0 + b]
         of = self.output_feedback
         y_rows = sc.y_rows if of else sc.x_rows
         feasible: list[bool] = []
@@ -455,7 +464,11 @@ class EpisodeRunner:
         out["feasible"][rows] = np.array(feasible, dtype=bool).reshape(steps, b).T
         out["solve_time"][rows] = np.array(solve_time).reshape(steps, b).T
         out["step_time"][rows] = np.array(step_time).reshape(steps, b).T
-        src_arr = np.array(source, dtype="<U8").reshape(steps, b).T
+        try:  # the buffer's Source members (or their strings) by code: 4x cheaper
+            codes = np.fromiter(map(_SOURCE_CODE.__getitem__, source), np.int8, len(source))
+            src_arr = _SOURCE_NAMES[codes].reshape(steps, b).T
+        except KeyError:  # a buffer of another kind
+            src_arr = np.array(source, dtype="<U8").reshape(steps, b).T
         st_arr = np.array(status, dtype=str).reshape(steps, b).T
         return src_arr, st_arr
 
@@ -463,9 +476,28 @@ class EpisodeRunner:
 #: Fewest lanes for which the plant and the sensors are evaluated with array operations
 #: (fewer: row by row with Python floats; the same bits either way).
 _VECTOR_LANES = 4
-#: Default most episodes in lock-step (the per-step array operations cost about 10 us,
-#: shared by the lanes; each lane costs one controller).
-DEFAULT_LANES = 32
+#: Episodes whose draws are made together (at least; a multiple of the lanes): the draws'
+#: array operations are shared by them.
+_DRAW_GROUP = 64
+#: Default most episodes in lock-step: the per-step array operations (about 10 us) are
+#: shared by the lanes, but each lane is one more controller in the caches (thesis-ch2,
+#: 2 MB L2: median step 8.2 us with 16 lanes, 9.5 us with 32, 11.6 us with 64).
+DEFAULT_LANES = 16
+
+
+_SOURCE_CODE = {s: i for i, s in enumerate(Source)}
+_SOURCE_NAMES = np.array([s.value for s in Source], dtype="<U8")
+
+
+class _Draws:
+    """The draws of up to ``count`` episodes: link patterns ``(count, steps)``, ``w``
+    ``(count, steps, n)`` and ``v`` ``(count, steps, p)``."""
+
+    def __init__(self, count: int, steps: int, n: int, p: int) -> None:
+        self.s_ok = np.ones((count, steps), dtype=bool)
+        self.a_ok = np.ones((count, steps), dtype=bool)
+        self.w = np.zeros((count, steps, n))
+        self.v = np.zeros((count, steps, p))
 
 
 class _Lane:
@@ -487,8 +519,6 @@ class _Scratch:
         self.xbar = np.zeros((steps, lanes, n))
         self.u = np.zeros((steps, lanes, m))
         self.y = np.zeros((steps, lanes, p))
-        self.w = np.zeros((lanes, steps, n))  # as drawn: episode by episode
-        self.v = np.zeros((lanes, steps, p))
         self.tmp_n = np.zeros((lanes, n))
         self.tmp_p = np.zeros((lanes, p))
         self.x_rows = [list(s) for s in self.x]
