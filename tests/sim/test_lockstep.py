@@ -177,3 +177,23 @@ def test_lanes_must_be_positive():
     for bad in (0, -1, 1.5, True):
         with pytest.raises(SimulationError, match="lanes"):
             EpisodeRunner(sc, design, lanes=bad)
+
+
+def test_default_lanes_are_built_as_episodes_pay_for_them():
+    """One lane per 32 episodes of a call (a single episode builds none), at most
+    DEFAULT_LANES; later calls use the lanes already built; values never change."""
+    from lossympc.sim.linear import DEFAULT_LANES
+
+    sc, design = _thesis()
+    runner = EpisodeRunner(sc, design)
+    assert runner.lanes == DEFAULT_LANES
+    first = runner.run_many(0, range(5))
+    assert len(runner._lanes) == 1
+    runner.run_many(0, range(100))
+    assert len(runner._lanes) == 4
+    again = runner.run_many(0, range(5))  # 4 lanes now: vector path
+    for name, value in first.items():
+        if name not in TIMINGS:
+            np.testing.assert_array_equal(again[name], value, err_msg=name)
+    runner.run_many(0, range(32 * DEFAULT_LANES + 1))
+    assert len(runner._lanes) == DEFAULT_LANES

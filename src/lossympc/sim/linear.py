@@ -204,8 +204,9 @@ class EpisodeRunner:
 
     :meth:`run_many` runs up to ``lanes`` episodes in lock-step (default
     :data:`DEFAULT_LANES`), each lane with its own controller and actuator buffer, built
-    with the factory when a call first needs it (never more than the call's episodes) and
-    reset at the start of every episode; lane 0 is :attr:`controller` and :attr:`buffer`.
+    with the factory when a call first needs it (by default one lane per 32 episodes of
+    the call; with ``lanes`` given, up to one per episode), kept for later calls and reset
+    at the start of every episode; lane 0 is :attr:`controller` and :attr:`buffer`.
     With ``controller`` given there is one lane (episodes one after another). Results do
     not depend on ``lanes``: an episode's draws are its own, the controllers start cold,
     and the plant's arithmetic is row by row (:mod:`lossympc.sim.affine`).
@@ -227,9 +228,11 @@ class EpisodeRunner:
             self._factory: ControllerFactory | None = controller_factory or make_controller
             controller = self._factory(design, scenario)
             self._max_lanes = DEFAULT_LANES if lanes is None else int(lanes)
+            self._auto_lanes = lanes is None
         else:
             self._factory = None
             self._max_lanes = 1
+            self._auto_lanes = False
         self.controller = controller
         self.buffer = controller.make_buffer()
         self._lanes = [_Lane(controller, self.buffer)]
@@ -341,10 +344,15 @@ class EpisodeRunner:
     def _grow_lanes(self, episodes: int) -> list[_Lane]:
         """The lanes for a call of ``episodes`` episodes (built once, kept for later calls).
 
-        A lane costs one controller (about 5 ms for thesis-ch2, mostly the QP's set-up), so
-        a call builds no more than it has episodes.
+        A lane costs one controller (about 5 ms for thesis-ch2, mostly the QP's set-up) and
+        saves about 0.2 ms per episode it runs, so with the default ``lanes`` a call builds
+        one lane per :data:`_EPISODES_PER_LANE` episodes (a single episode: none), with
+        ``lanes`` given up to one per episode; lanes built by earlier calls are used.
         """
-        want = min(self._max_lanes, max(episodes, 1))
+        if self._auto_lanes:
+            want = min(self._max_lanes, -(-episodes // _EPISODES_PER_LANE))
+        else:
+            want = min(self._max_lanes, episodes)
         while len(self._lanes) < want:
             ctrl = self._factory(self.design, self.scenario)  # type: ignore[misc]
             if ctrl.output_feedback != self.output_feedback:
@@ -353,9 +361,7 @@ class EpisodeRunner:
                     "(output feedback and state feedback); it must build the same one"
                 )
             self._lanes.append(_Lane(ctrl, ctrl.make_buffer()))
-        if len(self._lanes) > want:
-            return self._lanes[:want]
-        return self._lanes
+        return self._lanes[: max(min(len(self._lanes), episodes), 1)]
 
     def _scratch(self, steps: int, lanes: int) -> _Scratch:
         sc = self._scratches.get((steps, lanes))
@@ -476,6 +482,8 @@ class EpisodeRunner:
 #: Fewest lanes for which the plant and the sensors are evaluated with array operations
 #: (fewer: row by row with Python floats; the same bits either way).
 _VECTOR_LANES = 4
+#: With the default lanes, a call builds one lane per this many episodes.
+_EPISODES_PER_LANE = 32
 #: Episodes whose draws are made together (at least; a multiple of the lanes): the draws'
 #: array operations are shared by them.
 _DRAW_GROUP = 64
