@@ -98,8 +98,17 @@ def _thesis(overrides=()):
     return problem.scenario, problem.design()
 
 
+def _thesis_overdisturbed():
+    """thesis-ch2's design, simulated with worst-case disturbances 400 times its W: some
+    OCPs late in the episodes are infeasible."""
+    wide = "sets.W={lower=[-0.4, -0.4], upper=[0.4, 0.4]}"
+    sc = load_problem("thesis-ch2", [*GAINS, wide, "simulation.disturbance='worst'"]).scenario
+    return sc, _thesis()[1]
+
+
 CASES = {
     "thesis-ch2": lambda: _thesis(),
+    "thesis-ch2-infeasible": _thesis_overdisturbed,
     "thesis-other-links-ball": lambda: _thesis([
         "network.sensor={model='bernoulli', p=0.3, tau=1, T=4}",
         "network.actuator={model='gilbert-elliott', p=0.5, q=0.6, tau=1, T=4}",
@@ -135,12 +144,13 @@ def test_lockstep_equals_episodes_run_alone(case):
         assert_same(got, ref, f"{name} episode {e}")
     assert many["u_source"].dtype == np.dtype("<U8")
     assert np.all(many["step_time"] > 0) and np.all(many["solve_time"] >= 0)
-    if name == "coupled-4-state":  # the infeasible solves are recorded, not skipped
+    if name in ("coupled-4-state", "thesis-ch2-infeasible"):  # infeasible solves recorded
         infeasible = ~many["feasible"]
         assert 0 < infeasible.sum() < infeasible.size
         assert not np.any((many["u_source"] == "new") & infeasible)
-        assert np.any(infeasible[:, :-1] & many["feasible"][:, 1:])  # and feasible again
         assert "optimal" not in set(many["status"][infeasible])
+    if name == "coupled-4-state":  # and feasible again later
+        assert np.any(~many["feasible"][:, :-1] & many["feasible"][:, 1:])
     if name == "thesis-ch2":  # losses on both links
         assert 0 < many["y_received"].mean() < 1 and 0 < many["u_received"].mean() < 1
 
