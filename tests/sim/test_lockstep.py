@@ -18,7 +18,7 @@ from lossympc.control.design import design_from_scenario
 from lossympc.models.lti import c2d_zoh, dlqr, dual_gain, spectral_radius
 from lossympc.scenarios import scenario_from_arrays
 from lossympc.sim.campaign import load_problem
-from lossympc.sim.linear import STREAMS, EpisodeRunner
+from lossympc.sim.linear import _VECTOR_LANES, STREAMS, EpisodeRunner
 
 TIMINGS = ("solve_time", "step_time")
 
@@ -135,10 +135,10 @@ def assert_same(got: dict, want: dict, context: str) -> None:
 
 def test_lockstep_equals_episodes_run_alone(case):
     name, sc, design = case
-    runner = EpisodeRunner(sc, design, lanes=4)
-    many = runner.run_many(11, range(9))  # lanes 4, 4, 1: vector and row-by-row paths
-    assert len(runner._lanes) == 4
-    for e in range(9):
+    runner = EpisodeRunner(sc, design, lanes=_VECTOR_LANES)
+    many = runner.run_many(11, range(2 * _VECTOR_LANES + 3))  # blocks of 8, 8, 3 lanes:
+    assert len(runner._lanes) == _VECTOR_LANES  # array and row-by-row arithmetic
+    for e in range(2 * _VECTOR_LANES + 3):
         ref = reference_episode(runner, 11, e)
         got = {k: v[e] for k, v in many.items()}
         assert_same(got, ref, f"{name} episode {e}")
@@ -159,7 +159,8 @@ def test_an_episode_does_not_depend_on_its_batch(case):
     name, sc, design = case
     alone = EpisodeRunner(sc, design).run(3, 5)
     for lanes, episodes in ((7, [0, 1, 2, 3, 4, 5, 6]), (3, [9, 5, 2, 8, 1]),
-                            (5, list(range(12, 4, -1))), (1, [5, 0]), (32, [5])):
+                            (9, list(range(12, 3, -1))), (11, list(range(11))),
+                            (1, [5, 0]), (32, [5])):
         runner = EpisodeRunner(sc, design, lanes=lanes)
         many = runner.run_many(3, episodes)
         e = episodes.index(5)
@@ -190,20 +191,20 @@ def test_lanes_must_be_positive():
 
 
 def test_default_lanes_are_built_as_episodes_pay_for_them():
-    """One lane per 32 episodes of a call (a single episode builds none), at most
-    DEFAULT_LANES; later calls use the lanes already built; values never change."""
-    from lossympc.sim.linear import DEFAULT_LANES
+    """One lane per _EPISODES_PER_LANE episodes of a call (a single episode builds none),
+    at most DEFAULT_LANES; later calls use the lanes already built; values never change."""
+    from lossympc.sim.linear import _EPISODES_PER_LANE, _VECTOR_LANES, DEFAULT_LANES
 
     sc, design = _thesis()
     runner = EpisodeRunner(sc, design)
     assert runner.lanes == DEFAULT_LANES
-    first = runner.run_many(0, range(5))
+    first = runner.run_many(0, range(10))
     assert len(runner._lanes) == 1
-    runner.run_many(0, range(100))
-    assert len(runner._lanes) == 4
-    again = runner.run_many(0, range(5))  # 4 lanes now: vector path
+    runner.run_many(0, range(_VECTOR_LANES * _EPISODES_PER_LANE))
+    assert len(runner._lanes) == _VECTOR_LANES
+    again = runner.run_many(0, range(10))  # now in lock-step, with array arithmetic
     for name, value in first.items():
         if name not in TIMINGS:
             np.testing.assert_array_equal(again[name], value, err_msg=name)
-    runner.run_many(0, range(32 * DEFAULT_LANES + 1))
+    runner.run_many(0, range(_EPISODES_PER_LANE * DEFAULT_LANES + 1))
     assert len(runner._lanes) == DEFAULT_LANES

@@ -204,7 +204,7 @@ class EpisodeRunner:
 
     :meth:`run_many` runs up to ``lanes`` episodes in lock-step (default
     :data:`DEFAULT_LANES`), each lane with its own controller and actuator buffer, built
-    with the factory when a call first needs it (by default one lane per 32 episodes of
+    with the factory when a call first needs it (by default one lane per 64 episodes of
     the call; with ``lanes`` given, up to one per episode), kept for later calls and reset
     at the start of every episode; lane 0 is :attr:`controller` and :attr:`buffer`.
     With ``controller`` given there is one lane (episodes one after another). Results do
@@ -481,9 +481,9 @@ class EpisodeRunner:
 
 #: Fewest lanes for which the plant and the sensors are evaluated with array operations
 #: (fewer: row by row with Python floats; the same bits either way).
-_VECTOR_LANES = 4
+_VECTOR_LANES = 8
 #: With the default lanes, a call builds one lane per this many episodes.
-_EPISODES_PER_LANE = 32
+_EPISODES_PER_LANE = 64
 #: Episodes whose draws are made together (at least; a multiple of the lanes): the draws'
 #: array operations are shared by them.
 _DRAW_GROUP = 64
