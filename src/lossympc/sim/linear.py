@@ -22,7 +22,13 @@ acknowledge, advance the plant.
 Randomness. Episode ``i`` of base seed ``s`` uses ``np.random.SeedSequence([s, i])``
 spawned into four independent streams (sensor channel, actuator channel, ``w``, ``v``),
 so it is the same run whatever other episodes are run, and in whatever order. Each
-episode also starts the QP solver cold.
+episode also starts the QP solver cold. (:meth:`EpisodeRunner.run_many` computes the
+streams' states for many episodes at once, :mod:`lossympc.sim.streams`; the draws are
+those of the generators above.)
+
+Arithmetic. ``A x + B u + w`` and ``C x + v`` are evaluated product by product, left to
+right (:mod:`lossympc.sim.affine`), so an episode gives the same bits alone or among
+others run in lock-step.
 
 Recorded arrays (one row per step ``k = 0..steps-1``; the state and estimate after the
 last step are ``x_final``, ``xhat_final``): ``x``, ``xhat`` (the estimate the controller
