@@ -208,3 +208,20 @@ def test_default_lanes_are_built_as_episodes_pay_for_them():
             np.testing.assert_array_equal(again[name], value, err_msg=name)
     runner.run_many(0, range(_EPISODES_PER_LANE * DEFAULT_LANES + 1))
     assert len(runner._lanes) == DEFAULT_LANES
+
+
+def test_long_episodes_use_fewer_lanes_and_smaller_draw_groups(monkeypatch):
+    """The scratch holds a row view per lane and step, the draws all values of a group:
+    both are capped (here scaled down), with the same results."""
+    import lossympc.sim.linear as linear
+
+    sc, design = _thesis()
+    want = EpisodeRunner(sc, design, lanes=1).run_many(4, range(7), steps=30)
+    monkeypatch.setattr(linear, "_MAX_LANE_STEPS", 100)  # 3 lanes of 30 steps
+    monkeypatch.setattr(linear, "_MAX_DRAW_VALUES", 30 * 5 * 2)  # 2 episodes per group
+    runner = EpisodeRunner(sc, design, lanes=8)
+    got = runner.run_many(4, range(7), steps=30)
+    assert len(runner._lanes) == 3
+    for name, value in want.items():
+        if name not in TIMINGS:
+            np.testing.assert_array_equal(got[name], value, err_msg=name)

@@ -317,12 +317,15 @@ class EpisodeRunner:
             "solve_time": np.empty((E, steps)),
             "step_time": np.empty((E, steps)),
         }
-        lanes = self._grow_lanes(E)
+        lanes = self._grow_lanes(E, steps)
         L = len(lanes)
+        sc = self._scratch(steps, L)
         self._streams.prepare(seed, eps)
         sources: list[np.ndarray] = []
         statuses: list[np.ndarray] = []
-        G = L * -(-_DRAW_GROUP // L)  # episodes drawn together: a multiple of the lanes
+        # episodes drawn together: a multiple of the lanes, at most _MAX_DRAW_VALUES values
+        group = min(_DRAW_GROUP, _MAX_DRAW_VALUES // max(steps * (n + p + 2), 1))
+        G = L * max(-(-group // L), 1)
         for g0 in range(0, E, G):
             g = min(G, E - g0)
             draws = self._draws(g0, g, steps)
@@ -330,7 +333,7 @@ class EpisodeRunner:
             out["u_received"][g0 : g0 + g] = draws.a_ok[:g]
             for b0 in range(0, g, L):
                 b = min(L, g - b0)
-                src, st = self._block(out, g0 + b0, lanes[:b], steps, draws, b0)
+                src, st = self._block(out, g0 + b0, lanes[:b], sc, draws, b0)
                 sources.append(src)
                 statuses.append(st)
         if E == 0:
@@ -347,18 +350,19 @@ class EpisodeRunner:
         """Most episodes run in lock-step (1 when the runner was given one ``controller``)."""
         return self._max_lanes
 
-    def _grow_lanes(self, episodes: int) -> list[_Lane]:
+    def _grow_lanes(self, episodes: int, steps: int) -> list[_Lane]:
         """The lanes for a call of ``episodes`` episodes (built once, kept for later calls).
 
         A lane costs one controller (about 5 ms for thesis-ch2, mostly the QP's set-up) and
         saves about 0.2 ms per episode it runs, so with the default ``lanes`` a call builds
         one lane per :data:`_EPISODES_PER_LANE` episodes (a single episode: none), with
-        ``lanes`` given up to one per episode; lanes built by earlier calls are used.
+        ``lanes`` given up to one per episode; lanes built by earlier calls are used. Long
+        episodes use fewer lanes (the scratch holds a row view per lane and step: at most
+        :data:`_MAX_LANE_STEPS` of them).
         """
-        if self._auto_lanes:
-            want = min(self._max_lanes, -(-episodes // _EPISODES_PER_LANE))
-        else:
-            want = min(self._max_lanes, episodes)
+        cap = max(_MAX_LANE_STEPS // max(steps, 1), 1)
+        per_call = -(-episodes // _EPISODES_PER_LANE) if self._auto_lanes else episodes
+        want = min(self._max_lanes, per_call, cap)
         while len(self._lanes) < want:
             ctrl = self._factory(self.design, self.scenario)  # type: ignore[misc]
             if ctrl.output_feedback != self.output_feedback:
@@ -367,7 +371,7 @@ class EpisodeRunner:
                     "(output feedback and state feedback); it must build the same one"
                 )
             self._lanes.append(_Lane(ctrl, ctrl.make_buffer()))
-        return self._lanes[: max(min(len(self._lanes), episodes), 1)]
+        return self._lanes[: max(min(len(self._lanes), episodes, cap), 1)]
 
     def _scratch(self, steps: int, lanes: int) -> _Scratch:
         sc = self._scratches.get((steps, lanes))
@@ -379,7 +383,7 @@ class EpisodeRunner:
         """Episodes ``start:start+count`` of the call (streams prepared): their link
         patterns and ``w``, ``v``, every draw as :func:`episode_rngs` gives it
         (:class:`~lossympc.sim.streams.EpisodeStreams`, stream by stream)."""
-        key = (steps, max(count, _DRAW_GROUP))
+        key = (steps, count)
         dr = self._draw_scratch.get(key)
         if dr is None:
             dr = self._draw_scratch[key] = _Draws(key[1], steps, self.n, self.p)
@@ -397,7 +401,7 @@ class EpisodeRunner:
         out: dict[str, np.ndarray],
         start: int,
         lanes: list[_Lane],
-        steps: int,
+        sc: _Scratch,
         draws: _Draws,
         d0: int,
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -408,8 +412,7 @@ class EpisodeRunner:
         The hot loop allocates and validates nothing per lane: it writes into row views of
         the scratch slabs built once per runner (:class:`_Scratch`).
         """
-        b = len(lanes)
-        sc = self._scratch(steps, self._max_lanes)
+        b, steps = len(lanes), sc.steps
         rows = slice(start, start + b)
         s_steps = draws.s_ok[d0 : d0 + b].T.tolist()
         a_steps = draws.a_ok[d0 : d0 + b].T.tolist()
@@ -490,6 +493,10 @@ class EpisodeRunner:
 _VECTOR_LANES = 8
 #: With the default lanes, a call builds one lane per this many episodes.
 _EPISODES_PER_LANE = 64
+#: Most lanes x steps in one call (the scratch's row views; 16 lanes up to 12,500 steps).
+_MAX_LANE_STEPS = 200_000
+#: Most values (w, v and the link patterns of all its episodes) in one group of draws.
+_MAX_DRAW_VALUES = 4_000_000
 #: Episodes whose draws are made together (at least; a multiple of the lanes): the draws'
 #: array operations are shared by them.
 _DRAW_GROUP = 64
@@ -528,6 +535,7 @@ class _Scratch:
     instead of slicing arrays)."""
 
     def __init__(self, steps: int, lanes: int, n: int, m: int, p: int) -> None:
+        self.steps = steps
         self.x = np.zeros((steps + 1, lanes, n))
         self.xhat = np.zeros((steps + 1, lanes, n))
         self.xbar = np.zeros((steps, lanes, n))
