@@ -217,4 +217,7 @@ def test_results_files_take_a_local_lock_under_a_distributed_default(tmp_path, m
         assert original() == "distributed"  # the situation this test is about
         simulate(sc, 1, 0, tmp_path / "r", design=design)
         load_results(tmp_path / "r")
-    assert seen and "distributed" not in seen, seen
+    # the writer opens its file with a lock of this process and no longer asks dask (seen
+    # may be empty); whatever asks must not get the distributed lock
+    assert "distributed" not in seen, seen
+    assert load_results(tmp_path / "r")[0].sizes["episode"] == 1

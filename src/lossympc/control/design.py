@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.optimize import linprog
 
 from ..errors import LossyMPCError
 from ..models.lti import dlqr, dual_gain, spectral_radius
@@ -251,6 +250,8 @@ def ocp_feasible(
     c = np.zeros(nz)
     c[-1] = -1.0
     bounds = [(None, None)] * (nz - 1) + [(None, 1.0)]
+    from lossympc.sets.lp import linprog  # scipy.optimize, imported on the first LP
+
     res = linprog(c, A_ub=Aub, b_ub=bub, bounds=bounds, method="highs")
     if res.status != 0:
         return False, -np.inf

@@ -36,7 +36,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.signal import place_poles
 
 from ..models.lti import dlqr, spectral_radius
 from ..sets.polytope import Polytope
@@ -124,6 +123,8 @@ def observer_poles(A: np.ndarray, C: np.ndarray, rho: float) -> np.ndarray:
     (ρ down to 0.9ρ); lossympc's sign, shape (n, p). Raises ValueError if placement fails."""
     n = A.shape[0]
     poles = rho * np.linspace(1.0, 0.9, n) if n > 1 else np.array([rho])
+    from scipy.signal import place_poles  # lazily: scipy.signal costs ~0.35 s to import
+
     res = place_poles(A.T, C.T, poles)
     return -res.gain_matrix.T
 

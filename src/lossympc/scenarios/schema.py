@@ -22,7 +22,6 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linprog
 
 from lossympc.errors import ScenarioError
 from lossympc.models.lti import undetectable_modes, unstabilizable_modes
@@ -531,6 +530,8 @@ def _to_set(value: Any, path: str, key: Key, ctx: _Context) -> Polytope:
 
 def _infeasible(A: np.ndarray, b: np.ndarray) -> bool:
     """Whether ``A x <= b`` has no solution (one feasibility LP)."""
+    from scipy.optimize import linprog  # lazily: ~0.35 s of imports, only for a given set
+
     res = linprog(np.zeros(A.shape[1]), A_ub=A, b_ub=b, bounds=(None, None), method="highs")
     return res.status == 2
 

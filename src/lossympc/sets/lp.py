@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import linprog
 
 from ..errors import LossyMPCError
 
@@ -20,6 +19,14 @@ _OPTIONS = {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 
 
 class LPError(LossyMPCError, RuntimeError):
     """An LP failed for a numerical reason (not infeasibility or unboundedness)."""
+
+
+def linprog(*args: Any, **kwargs: Any) -> Any:
+    """:func:`scipy.optimize.linprog`, imported on the first LP (scipy.optimize costs ~0.3 s
+    to import; a campaign whose design comes from the cache solves none)."""
+    from scipy.optimize import linprog as scipy_linprog
+
+    return scipy_linprog(*args, **kwargs)
 
 
 def _linprog(c: np.ndarray, A: Any, b: np.ndarray, bounds: Any = (None, None)) -> Any:

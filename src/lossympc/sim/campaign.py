@@ -49,8 +49,10 @@ Files (``out_dir`` with ``checkpoint=True``):
   ``episode``) and summary rows, each written to a temporary file, flushed to disk and
   renamed; then ``chunks/chunk-000123.json``, the chunk's record: the campaign id, its
   episodes and the SHA-256 of both files. Only a chunk whose record names this campaign and
-  whose files match the checksums counts as done, and the merged files are built from the
-  verified bytes. (NumPy's ``.npz``
+  whose files match the checksums counts as done. The merged files are built from the chunks
+  this run computed, held in memory (the arrays their files were written from: not read
+  back), and from the chunks of an earlier run found done, read and verified again at the
+  merge (a chunk file changed meanwhile is refused). (NumPy's ``.npz``
   rather than NetCDF: writing or reading one small NetCDF file through h5netcdf costs
   0.3-1 s, more than the chunk's episodes; the merged ``episodes.nc`` is built from the
   arrays by :func:`~lossympc.sim.results.episodes_dataset`, exactly as a sequential run
@@ -693,7 +695,7 @@ def _parse_chunk(npz: bytes, pq: bytes) -> tuple[dict, Any]:
 
 
 def _load_chunk(folder: Path, j: int, start: int, stop: int, campaign_id: str) -> tuple[dict, Any]:
-    """A stored chunk, verified again (the merged files are built from verified bytes)."""
+    """A chunk stored by an earlier run, verified again (merged from verified bytes only)."""
     got = _verified_chunk(folder, j, start, stop, campaign_id)
     name = _chunk_path(folder, j, ".npz")
     if isinstance(got, str):
@@ -1078,9 +1080,7 @@ def _run_campaign(
             if checkpoint:
                 assert chunk_dir is not None
                 _store_chunk(chunk_dir, j, start, stop, result, campaign_id)
-                done[j] = None
-            else:
-                done[j] = result
+            done[j] = result  # merged from memory: the arrays just written, not re-read
 
         bar = _progress(progress, episodes, sum(b - a for i, a, b in ranges if i in done))
         t0 = time.perf_counter()
@@ -1100,11 +1100,12 @@ def _run_campaign(
                 bar.close()
         seconds = time.perf_counter() - t0
 
-    if checkpoint:
-        assert chunk_dir is not None
-        parts = [_load_chunk(chunk_dir, j, a, b, campaign_id) for j, a, b in ranges]
-    else:
-        parts = [done[j] for j, _, _ in ranges]  # type: ignore[misc]
+    # chunks of an earlier run (value None) are read from disk and verified again; the
+    # chunks computed now are in memory
+    parts = [
+        done[j] if done[j] is not None else _load_chunk(chunk_dir, j, a, b, campaign_id)  # type: ignore[arg-type]
+        for j, a, b in ranges
+    ]
     ds, summary = _merge(parts, episodes, scenario, design, seed)
     ds.attrs.update(
         run_seconds=seconds,
@@ -1209,6 +1210,10 @@ def _finished(problem: Problem, design: Any, folder: Path, manifest: dict) -> Ca
 
 
 def _progress(progress: bool | None, total: int, initial: int) -> Any:
+    """A tqdm bar, or None when there is none to show (``progress`` False, or None and
+    stderr is not a terminal: tqdm is then not even imported, ~0.06 s)."""
+    if progress is False or (progress is None and not _isatty(sys.stderr)):
+        return None
     from tqdm.auto import tqdm
 
     disable = None if progress is None else not progress
@@ -1222,6 +1227,13 @@ def _progress(progress: bool | None, total: int, initial: int) -> Any:
         dynamic_ncols=True,
         smoothing=0.1,
     )
+
+
+def _isatty(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or closed
+        return False
 
 
 def _tick(

@@ -602,8 +602,7 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
         t_nc = _tmp(folder, EPISODES_FILE)
         tmps.append(t_nc)
         try:
-            with _no_distributed_lock():
-                ds.to_netcdf(t_nc, engine="h5netcdf")
+            _to_netcdf(ds, t_nc)
         except ImportError as exc:
             raise ResultsError(f"cannot write {nc}: {exc} (h5netcdf needs h5py)") from None
         t_pq = _tmp(folder, SUMMARY_FILE)
@@ -615,6 +614,22 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
         for t in tmps:
             t.unlink(missing_ok=True)
     return nc, pq
+
+
+def _to_netcdf(ds: Any, path: Path) -> None:
+    """``ds.to_netcdf(path, engine="h5netcdf")`` with a lock of this process: xarray's own
+    call asks dask which scheduler runs (importing ``distributed``, ~0.1-0.2 s) to pick a
+    lock, and needs a live scheduler when a distributed client is the default (see
+    :func:`_no_distributed_lock`); these arrays are NumPy, written here, in this thread."""
+    import threading
+
+    from xarray.backends import H5NetCDFStore
+
+    store = H5NetCDFStore.open(str(path), mode="w", lock=threading.Lock())
+    try:
+        ds.dump_to_store(store)
+    finally:
+        store.close()
 
 
 def _no_distributed_lock() -> Any:
