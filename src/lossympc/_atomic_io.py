@@ -224,36 +224,43 @@ def _fsync(path: Path) -> None:
 
 @contextlib.contextmanager
 def atomic_path(
-    path: str | os.PathLike, suffix: str = ".tmp", *, replace_symlink: bool = False
+    path: str | os.PathLike,
+    suffix: str = ".tmp",
+    *,
+    replace_symlink: bool = False,
+    sync: bool = True,
 ) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` (ending in ``suffix``: some writers pick the
-    format from it); on success flush it and rename it to ``path``, else remove it.
+    format from it); on success flush it (``sync``: ``fsync``, so it is on disk before the
+    rename) and rename it to ``path``, else remove it.
 
     ``path`` must be absent or a regular file (:func:`check_output_file`), checked before
-    anything is written."""
+    anything is written. ``sync=False`` only where a later check catches a file that did not
+    reach the disk before a crash (a campaign chunk: its checksum record)."""
     path = Path(path)
     check_output_file(path, replace_symlink=replace_symlink)
     fd, tmp = mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
-        _fsync(Path(tmp))
+        if sync:
+            _fsync(Path(tmp))
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
 
 
 def write_text_atomic(
-    path: str | os.PathLike, text: str, *, replace_symlink: bool = False
+    path: str | os.PathLike, text: str, *, replace_symlink: bool = False, sync: bool = True
 ) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically (a regular file; see :func:`atomic_path`)."""
-    with atomic_path(path, replace_symlink=replace_symlink) as tmp:
+    with atomic_path(path, replace_symlink=replace_symlink, sync=sync) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+def write_bytes_atomic(path: str | os.PathLike, data: bytes, *, sync: bool = True) -> None:
     """Write ``data`` to ``path`` atomically (a regular file; see :func:`atomic_path`)."""
-    with atomic_path(path) as tmp, tmp.open("wb") as fh:
+    with atomic_path(path, sync=sync) as tmp, tmp.open("wb") as fh:
         fh.write(data)
 
 
@@ -308,8 +315,8 @@ def _json_default(obj: Any) -> Any:
 
 
 def write_json_atomic(
-    path: str | os.PathLike, obj: Any, *, replace_symlink: bool = False
+    path: str | os.PathLike, obj: Any, *, replace_symlink: bool = False, sync: bool = True
 ) -> None:
     """``obj`` as strict JSON (no NaN/inf; ValueError otherwise), written atomically."""
     text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default) + "\n"
-    write_text_atomic(path, text, replace_symlink=replace_symlink)
+    write_text_atomic(path, text, replace_symlink=replace_symlink, sync=sync)

@@ -27,8 +27,12 @@ reuses it for every later chunk of the campaign (in this process: one runner for
 chunks). Rebuilding the design on each worker instead would cost the gain search (10 s for
 thesis-ch2) or, with K/L fixed, still about 1.6 s per worker. A chunk's episodes are
 simulated into stacked arrays (:meth:`~lossympc.sim.linear.EpisodeRunner.run_many`) and
-its summary rows computed from them (:func:`~lossympc.sim.results.summary_from_arrays`);
-the worker returns both, the client writes them. A worker that dies is replaced by its
+its summary rows computed from them (:func:`~lossympc.sim.results.summary_from_arrays`).
+On a private LocalCluster (``workers=W``: same machine, same folders) the worker stores the
+chunk's files itself and returns only their record, and the client reads the files back and
+verifies them (:func:`_load_chunk`): no arrays over TLS, no file writing in the client while
+the workers run. On another cluster (``client``, ``scheduler``: workers maybe elsewhere) the
+worker returns both and the client writes them. A worker that dies is replaced by its
 nanny and the scheduler reruns its task elsewhere (``distributed.scheduler.allowed-failures``
 times, default 3).
 
@@ -46,8 +50,9 @@ Files (``out_dir`` with ``checkpoint=True``):
   true once the merged files are written;
 - ``chunks/chunk-000123.npz`` and ``chunks/chunk-000123.parquet``: each chunk's recorded
   arrays (those of :meth:`~lossympc.sim.linear.EpisodeRunner.run`, stacked, plus
-  ``episode``) and summary rows, each written to a temporary file, flushed to disk and
-  renamed; then ``chunks/chunk-000123.json``, the chunk's record: the campaign id, its
+  ``episode``) and summary rows, each written to a temporary file and renamed (not
+  fsynced: after a crash, a file that never reached the disk fails its checksum and the
+  chunk runs again); then ``chunks/chunk-000123.json``, the chunk's record: the campaign id, its
   episodes and the SHA-256 of both files. Only a chunk whose record names this campaign and
   whose files match the checksums counts as done. The merged files are built from the chunks
   this run computed, held in memory (the arrays their files were written from: not read
@@ -376,6 +381,16 @@ def _clear_chunks(chunk_dir: Path) -> None:
         chunk_dir.rmdir()
 
 
+def _remove_temporaries(chunk_dir: Path) -> None:
+    """Delete half-written chunk files (``.chunk-*.tmp``: a writer interrupted, e.g. a
+    worker stopped with its cluster); they are never read."""
+    if not chunk_dir.is_dir():
+        return
+    for stray in chunk_dir.iterdir():
+        if _CHUNK_TMP.fullmatch(stray.name):
+            stray.unlink(missing_ok=True)
+
+
 def _chunk_path(folder: Path, j: int, suffix: str) -> Path:
     return folder / f"chunk-{j:06d}{suffix}"
 
@@ -421,6 +436,19 @@ def _run_chunk(
     """A Dask task: episodes ``start .. stop-1`` of campaign ``token`` (see
     :class:`_ChunkRunner`); ``payload`` is scattered to each worker once."""
     return _worker_runner(token, payload, threading.get_ident())(seed, start, stop)
+
+
+def _run_and_store_chunk(
+    token: str, payload: bytes, seed: int, j: int, start: int, stop: int, chunk_dir: str,
+    campaign_id: str,
+) -> dict[str, Any]:
+    """A Dask task of a private local cluster (same machine, same folders): chunk ``j``
+    (episodes ``start .. stop-1``) run and stored by the worker itself
+    (:func:`_store_chunk`); returns only the chunk's record. The client then reads the files
+    back and verifies them against it (:func:`_load_chunk`) instead of receiving the arrays
+    (~7 MB per 1000 thesis-ch2 episodes) over TLS and writing them itself."""
+    result = _run_chunk(token, payload, seed, start, stop)
+    return _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
 
 
 # --------------------------------------------------------------------------- results
@@ -655,10 +683,12 @@ def _plan(workers: int | None, scheduler: str | None, client: Any, episodes: int
 
 
 def _verified_chunk(
-    folder: Path, j: int, start: int, stop: int, campaign_id: str
+    folder: Path, j: int, start: int, stop: int, campaign_id: str,
+    expected: Mapping[str, Any] | None = None,
 ) -> tuple[bytes, bytes] | str:
     """The chunk's ``.npz`` and ``.parquet`` bytes if its record (``.json``) names this
-    campaign and these episodes and both files match their checksums; else why not."""
+    campaign and these episodes (and, given ``expected``, holds its checksums) and both
+    files match their checksums; else why not."""
     record_path = _chunk_path(folder, j, ".json")
     npz, pq = _chunk_path(folder, j, ".npz"), _chunk_path(folder, j, ".parquet")
     if not os.path.lexists(record_path):
@@ -674,6 +704,10 @@ def _verified_chunk(
         return f"belongs to another campaign ({record.get('campaign_id')!r})"
     if (record.get("chunk"), record.get("start"), record.get("stop")) != (j, start, stop):
         return "records other episodes"
+    if expected is not None and any(
+        record.get(k) != expected.get(k) for k in ("npz_sha256", "parquet_sha256")
+    ):
+        return "has a record other than the one its worker wrote (overwritten?)"
     data = []
     for path, key in ((npz, "npz_sha256"), (pq, "parquet_sha256")):
         try:
@@ -694,9 +728,14 @@ def _parse_chunk(npz: bytes, pq: bytes) -> tuple[dict, Any]:
     return arrays, pd.read_parquet(io.BytesIO(pq))
 
 
-def _load_chunk(folder: Path, j: int, start: int, stop: int, campaign_id: str) -> tuple[dict, Any]:
-    """A chunk stored by an earlier run, verified again (merged from verified bytes only)."""
-    got = _verified_chunk(folder, j, start, stop, campaign_id)
+def _load_chunk(
+    folder: Path, j: int, start: int, stop: int, campaign_id: str,
+    record: Mapping[str, Any] | None = None,
+) -> tuple[dict, Any]:
+    """A stored chunk (by an earlier run, or by a worker), read and verified (merged from
+    verified bytes only); ``record``: the checksums the writer reported, which the record on
+    disk must repeat."""
+    got = _verified_chunk(folder, j, start, stop, campaign_id, record)
     name = _chunk_path(folder, j, ".npz")
     if isinstance(got, str):
         raise CampaignError(
@@ -717,9 +756,9 @@ def _load_chunk(folder: Path, j: int, start: int, stop: int, campaign_id: str) -
 
 def _store_chunk(
     folder: Path, j: int, start: int, stop: int, result: tuple[Any, Any], campaign_id: str
-) -> None:
+) -> dict[str, Any]:
     """Write the chunk's two files, then its record (campaign id, checksums): the record
-    written last marks the chunk as done."""
+    written last marks the chunk as done. Returns the record."""
     arrays, summary = result
     buf = io.BytesIO()
     np.savez(buf, **arrays)
@@ -727,12 +766,16 @@ def _store_chunk(
     buf = io.BytesIO()
     summary.to_parquet(buf, engine="pyarrow", index=False)
     pq = buf.getvalue()
-    write_bytes_atomic(_chunk_path(folder, j, ".npz"), npz)
-    write_bytes_atomic(_chunk_path(folder, j, ".parquet"), pq)
-    write_json_atomic(_chunk_path(folder, j, ".json"), {
+    # not fsynced: a file that did not reach the disk before a crash fails its checksum on
+    # --resume and its chunk runs again (fsync cost ~10 ms per 7 MB file)
+    write_bytes_atomic(_chunk_path(folder, j, ".npz"), npz, sync=False)
+    write_bytes_atomic(_chunk_path(folder, j, ".parquet"), pq, sync=False)
+    record = {
         "format": _CHUNK_FORMAT, "campaign_id": campaign_id, "chunk": j, "start": start,
         "stop": stop, "npz_sha256": _sha256(npz), "parquet_sha256": _sha256(pq),
-    })  # fmt: skip
+    }  # fmt: skip
+    write_json_atomic(_chunk_path(folder, j, ".json"), record, sync=False)
+    return record
 
 
 def _merge(
@@ -1043,6 +1086,8 @@ def _run_campaign(
     plan = _plan(workers, scheduler, client, episodes) if todo else "inprocess"
 
     with contextlib.ExitStack() as stack:
+        if checkpoint and plan == "local":  # runs once the cluster is closed (LIFO)
+            stack.callback(_remove_temporaries, chunk_dir)
         # the cluster starts (and its workers import) while the design runs here
         dask_client, where = _open(stack, plan, workers, scheduler, client, tls)
         try:
@@ -1092,8 +1137,20 @@ def _run_campaign(
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
             else:
                 blob = pickle.dumps((scenario, design, controller_factory))
+                # a private local cluster shares this machine's folders: its workers store
+                # their chunks themselves, and this process reads and verifies them
+                stored_by_workers = None
+                if checkpoint and plan == "local":
+                    assert chunk_dir is not None
+                    folder_ = chunk_dir
+
+                    def accept(j: int, start: int, stop: int, record: Any) -> None:
+                        done[j] = _load_chunk(folder_, j, start, stop, campaign_id, record)
+
+                    stored_by_workers = (str(chunk_dir), campaign_id, accept)
                 _run_on_dask(
-                    dask_client, blob, seed, todo, store, bar, on_chunk, done, ranges, episodes
+                    dask_client, blob, seed, todo, store, bar, on_chunk, done, ranges, episodes,
+                    stored_by_workers,
                 )
         finally:
             if bar is not None:
@@ -1145,9 +1202,7 @@ def _scan_chunks(
     if not chunk_dir.is_dir():
         return done, notes
     ensure_dir(chunk_dir, "chunk folder")
-    for stray in chunk_dir.iterdir():
-        if _CHUNK_TMP.fullmatch(stray.name):
-            stray.unlink(missing_ok=True)
+    _remove_temporaries(chunk_dir)
     for j, start, stop in ranges:
         files = [_chunk_path(chunk_dir, j, s) for s in (".npz", ".parquet", ".json")]
         if not any(os.path.lexists(f) for f in files):
@@ -1264,7 +1319,11 @@ def _run_on_dask(
     done: dict,
     ranges: Sequence[tuple[int, int, int]],
     episodes: int,
+    stored_by_workers: tuple[str, str, Callable[[int, int, int, Any], None]] | None = None,
 ) -> None:
+    """Run the chunks ``todo`` on ``client``; each result goes to ``store``. With
+    ``stored_by_workers = (chunk folder, campaign id, accept)`` the workers store their chunks
+    themselves and return the record, which goes to ``accept`` instead."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
@@ -1274,10 +1333,14 @@ def _run_on_dask(
     payload = client.scatter(blob, broadcast=True, hash=False)
     futures = {}
     for j, start, stop in todo:
-        fut = client.submit(
-            _run_chunk, token, payload, seed, start, stop,
-            key=f"lossympc-chunk-{j:06d}-{token}", pure=False,
-        )  # fmt: skip
+        key = f"lossympc-chunk-{j:06d}-{token}"
+        if stored_by_workers is None:
+            fut = client.submit(_run_chunk, token, payload, seed, start, stop, key=key,
+                                pure=False)  # fmt: skip
+        else:
+            fut = client.submit(_run_and_store_chunk, token, payload, seed, j, start, stop,
+                                stored_by_workers[0], stored_by_workers[1], key=key,
+                                pure=False)  # fmt: skip
         futures[fut] = (j, start, stop)
     try:
         for fut in as_completed(list(futures)):
@@ -1289,7 +1352,10 @@ def _run_on_dask(
                     f"chunk {j} (episodes {start}..{stop - 1}): its workers died too often "
                     f"({exc}); finished chunks are saved, rerun with --resume"
                 ) from None
-            store(j, start, stop, result)
+            if stored_by_workers is None:
+                store(j, start, stop, result)
+            else:
+                stored_by_workers[2](j, start, stop, result)
             fut.release()
             _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
     finally:

@@ -276,10 +276,28 @@ class _HRep:
         self.A, self.b = A, b
 
 
+#: ``_limit_set`` of the last few designs: ``{ids of the parts: (the parts, (H, h))}``; the
+#: parts are kept, so their ids cannot be reused while an entry lives.
+_LIMIT_CACHE: dict[tuple[int, ...], tuple[tuple[Any, ...], tuple[np.ndarray, np.ndarray]]] = {}
+
+
 def _limit_set(parts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, h)``: the facet normals of every part stacked, and the sum of the parts'
+    supports in them (an outer bound of their Minkowski sum). Computed once per design: a
+    campaign asks for it for every chunk's summary and for the merged dataset, and in more
+    than two dimensions the supports are LPs (~1 s for a 4-state design's E and S)."""
+    key = tuple(id(P) for P in parts)
+    hit = _LIMIT_CACHE.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], parts, strict=True)):
+        return hit[1]
     H = np.vstack([np.asarray(P.A, float) for P in parts])
-    h = sum(np.asarray(P.support(H), float) for P in parts)
-    return H, np.asarray(h)
+    h = np.asarray(sum(np.asarray(P.support(H), float) for P in parts))
+    H.setflags(write=False)
+    h.setflags(write=False)
+    while len(_LIMIT_CACHE) >= 8:
+        _LIMIT_CACHE.pop(next(iter(_LIMIT_CACHE)))
+    _LIMIT_CACHE[key] = (tuple(parts), (H, h))
+    return H, h
 
 
 _STACKED = (*_STEP_VARS, "x_final", "xhat_final")

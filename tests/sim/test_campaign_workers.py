@@ -1,0 +1,171 @@
+"""A private local cluster's workers store their chunks themselves (the client reads and
+verifies them): same results as one worker, damaged chunks caught, nothing left on error.
+
+The plant is not the thesis' one: coupled, open-loop unstable, 4 states, 2 inputs, 2 outputs.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import operator
+import time
+
+import numpy as np
+import pandas as pd
+import psutil
+import pytest
+
+from lossympc.control.design import design_from_scenario
+from lossympc.models.lti import c2d_zoh, dlqr, dual_gain, spectral_radius
+from lossympc.scenarios.build import scenario_from_arrays
+from lossympc.sim import campaign
+from lossympc.sim.campaign import (
+    CHUNKS_DIR,
+    LOCK_FILE,
+    MANIFEST_FILE,
+    CampaignError,
+    Problem,
+    run_campaign,
+)
+from lossympc.sim.results import load_results
+
+TIMING = ("solve_time", "step_time")
+
+
+@pytest.fixture(scope="module")
+def problem():
+    Ac = np.array([[0, 1, 0, 0], [0.5, -0.2, 0.3, 0], [0, 0, 0, 1], [0.2, 0, -1.0, -0.1]])
+    Bc = np.array([[0, 0], [1, 0], [0, 0], [0.3, 1]])
+    A, B = c2d_zoh(Ac, Bc, 0.1)
+    assert spectral_radius(A) > 1
+    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+    Q, R = np.eye(4), 0.1 * np.eye(2)
+    w, v = 1e-3 * np.ones(4), 1e-3 * np.ones(2)
+    link = {"model": "bounded", "tau": 1, "T": 1}
+    sc = scenario_from_arrays(
+        A, B, C, scheme="dropout-output-feedback", W=(-w, w), V=(-v, v),
+        X=(-3 * np.ones(4), 3 * np.ones(4)), U=(-5 * np.ones(2), 5 * np.ones(2)), Q=Q, R=R,
+        N=8, K=dlqr(A, B, Q, R)[0], L=dual_gain(A, C, np.eye(4), np.eye(2)),
+        sensor=link, actuator=link, x0=[0.3, 0, -0.2, 0], steps=25, disturbance="worst",
+    )  # fmt: skip
+    return Problem.from_scenario(sc)
+
+
+@pytest.fixture(scope="module")
+def design(problem):
+    return design_from_scenario(problem.scenario)
+
+
+@pytest.fixture(scope="module")
+def reference(problem, design, tmp_path_factory):
+    out = tmp_path_factory.mktemp("one") / "r"
+    res = run_campaign(problem, design, out, 10, 4, chunk=3, workers=1)
+    assert res.where == "in this process"
+    return load_results(out)
+
+
+def assert_same(a, b) -> None:
+    (ds_a, s_a), (ds_b, s_b) = a, b
+    assert sorted(ds_a.data_vars) == sorted(ds_b.data_vars)
+    for name in ds_a.data_vars:
+        if name not in TIMING:
+            np.testing.assert_array_equal(ds_a[name].values, ds_b[name].values, err_msg=name)
+    pd.testing.assert_frame_equal(s_a, s_b)
+
+
+def _tmp_files(out):
+    return sorted(p.name for p in out.rglob("*") if p.name.endswith(".tmp"))
+
+
+def test_two_workers_store_their_chunks_and_match_one_worker(tmp_path, problem, design,
+                                                             reference, monkeypatch):  # fmt: skip
+    stored_here = []
+    original = campaign._store_chunk
+    monkeypatch.setattr(campaign, "_store_chunk",
+                        lambda *a, **k: stored_here.append(a[1]) or original(*a, **k))  # fmt: skip
+    out = tmp_path / "two"
+    res = run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
+    assert res.where == "on a LocalCluster of 2 workers" and res.chunks_run == 4
+    assert stored_here == []  # the workers wrote every chunk, this process none
+    assert_same(load_results(out), reference)
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST_FILE, "episodes.nc",
+                                                     "summary.parquet"]  # fmt: skip
+
+
+def test_a_truncated_chunk_written_by_a_worker_is_rerun_on_resume(tmp_path, problem, design,
+                                                                  reference):  # fmt: skip
+    out = tmp_path / "r"
+
+    def stop(info):
+        if info.episodes_done >= 6:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(problem, design, out, 10, 4, chunk=3, workers=2, on_chunk=stop)
+    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    records = sorted((out / CHUNKS_DIR).glob("chunk-*.json"))
+    assert len(records) >= 2
+    victim = out / CHUNKS_DIR / records[0].name.replace(".json", ".npz")
+    victim.write_bytes(victim.read_bytes()[:-40])
+    notes: list[str] = []
+    res = run_campaign(problem, design, out, resume=True, workers=1, log=notes.append)
+    j = int(victim.stem.split("-")[1])
+    assert any(f"chunk {j} " in n and "fails its checksum" in n for n in notes), notes
+    assert res.chunks_reused == len(records) - 1 and res.chunks_run == 4 - res.chunks_reused
+    assert_same(load_results(out), reference)
+
+
+def _children() -> set[int]:
+    return {p.pid for p in psutil.Process().children(recursive=True)
+            if p.status() != psutil.STATUS_ZOMBIE
+            and "resource_tracker" not in " ".join(p.cmdline())}  # fmt: skip
+
+
+def test_an_error_in_the_workers_leaves_nothing_half_written(tmp_path, problem, design):
+    out = tmp_path / "e"
+    before = _children()
+    broken = functools.partial(operator.truediv, 1, 0)  # called as factory(scenario, design)
+    with pytest.raises(TypeError):
+        run_campaign(problem, design, out, 10, 4, chunk=3, workers=2,
+                     controller_factory=broken, check_x0=False)  # fmt: skip
+    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert not (out / "episodes.nc").exists() and not (out / "summary.parquet").exists()
+    assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False  # resumable
+    deadline = time.monotonic() + 20
+    while _children() - before and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _children() - before, "cluster processes left running"
+
+
+def test_a_record_other_than_the_workers_is_refused(tmp_path, problem, design):
+    runner = campaign._ChunkRunner(problem.scenario, design, None)
+    record = campaign._store_chunk(tmp_path, 0, 0, 2, runner(4, 0, 2), "c" * 32)
+    arrays, summary = campaign._load_chunk(tmp_path, 0, 0, 2, "c" * 32, record)
+    assert summary["episode"].tolist() == [0, 1] and arrays["x"].shape[0] == 2
+    other = {**record, "npz_sha256": "0" * 64}  # another writer's record replaced this one
+    with pytest.raises(CampaignError, match="overwritten"):
+        campaign._load_chunk(tmp_path, 0, 0, 2, "c" * 32, other)
+
+
+def test_the_limit_set_is_computed_once_per_design(problem, design, monkeypatch):
+    """Every chunk's summary and the merged dataset need the outer bound of E + S; in 4-D
+    its supports are LPs (~1 s), once per design, not once per chunk."""
+    import copy
+
+    from lossympc.sim.results import dataset_from_arrays, summary_from_arrays
+
+    fresh = copy.deepcopy(design)  # other set objects: nothing cached for them yet
+    parts = [fresh.sets["E"].set, fresh.sets["S"].set]
+    calls = []
+    cls = type(parts[0])
+    original = cls.support
+    monkeypatch.setattr(cls, "support", lambda self, D: calls.append(id(self)) or original(self, D))
+    arrays = campaign._ChunkRunner(problem.scenario, fresh, None).runner.run_many(0, range(2))
+    first = summary_from_arrays(arrays, problem.scenario, fresh, 0)
+    n = len(calls)
+    assert n >= 2
+    again = summary_from_arrays(arrays, problem.scenario, fresh, 0)
+    dataset_from_arrays(arrays, problem.scenario, fresh, 0)
+    assert len(calls) == n
+    pd.testing.assert_frame_equal(first, again)
