@@ -13,9 +13,15 @@ same process, with the 1-minute load average beside it (the machine is shared).
    first with an empty design cache (the design is computed and stored), then again (the
    design comes from the cache). The limit is taken from that run's own ``step_time``.
 3. ``workers``: the same campaign (fixed design, checkpointed) with ``workers=1`` and
-   ``workers=W`` (a private Dask LocalCluster); episodes only; results checked identical.
+   ``workers=W`` (a private Dask LocalCluster); the episodes (``CampaignResult.seconds``:
+   after the cluster start, to the last chunk stored) and the whole ``run_campaign`` call
+   (cluster start and close, merge and files included); CPU seconds of this process and of
+   the worker processes; results checked identical.
+4. ``phases``: seconds per phase of ``simulate --workers W`` (benchmarks/profile_simulate.py
+   in a subprocess), empty design cache and cached.
 
     .venv/bin/python benchmarks/bench_campaign.py [--episodes 10000] [--workers 2] [--out F]
+        [--parts loop,cli,workers,phases]
 """
 
 from __future__ import annotations
@@ -111,28 +117,85 @@ def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> 
     return out
 
 
+PROFILE = Path(__file__).with_name("profile_simulate.py")
+
+
+def bench_phases(scenario: str, overrides: list[str], episodes: int, workers: list[int],
+                 tmp: Path, pythonpath: str | None = None) -> dict[str, Any]:
+    """Seconds per phase of ``simulate --workers W`` (benchmarks/profile_simulate.py in a
+    subprocess; ``pythonpath``: the code to profile, e.g. another checkout's src), first
+    with an empty design cache, then with it warm."""
+    env = dict(os.environ, LOSSYMPC_CACHE_DIR=str(tmp / "cache-phases"))
+    if pythonpath:
+        env["PYTHONPATH"] = pythonpath
+    sets = [a for o in overrides for a in ("--set", o)]
+    out: dict[str, Any] = {}
+    for w in workers:
+        for label in ("empty cache", "cached design"):
+            folder = tmp / f"phases-{w}-{len(out)}"
+            cmd = [sys.executable, str(PROFILE), "simulate", scenario, *sets, "--out",
+                   str(folder), "--episodes", str(episodes), "--workers", str(w)]  # fmt: skip
+            before = load()
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+            wall = time.perf_counter() - t0
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            ds, _ = load_results(folder)
+            lim = limit_of(ds["step_time"].values, int(ds.attrs["steps"]))
+            row.update(wall_s=wall, startup_and_exit_s=wall - row["main_s"], limit_per_s=lim,
+                       fraction_of_limit=episodes / wall / lim, load_average=[before, load()])
+            key = f"workers={w}, {label}"
+            out[key] = row
+            print(f"phases, {key}: {wall:.2f} s wall = {row['fraction_of_limit']:.1%} of the "
+                  f"limit {lim:.0f}/s, load {row['load_average']}", flush=True)
+            print(f"  {'start-up and exit (interpreter, imports, teardown)':52s} "
+                  f"{row['startup_and_exit_s']:6.3f} s", flush=True)
+            for name, sec in sorted(row["phases"].items(), key=lambda kv: -kv[1]):
+                if sec >= 0.005:
+                    print(f"  {name:52s} {sec:6.3f} s  x{row['calls'][name]}", flush=True)
+    return out
+
+
 def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: Path) -> dict:
     rows: dict[str, Any] = {}
     results = {}
     for w in (1, workers):
         before = load()
+        c0, k0 = time.process_time(), resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
         res = run_campaign(problem, design, tmp / f"w{w}", episodes, 0, workers=w,
                            progress=False)  # fmt: skip
+        wall = time.perf_counter() - t0
+        k1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers, once reaped
+        client_cpu = time.process_time() - c0
+        workers_cpu = (k1.ru_utime - k0.ru_utime) + (k1.ru_stime - k0.ru_stime)
         results[w] = res
         lim = limit_of(res.dataset["step_time"].values, problem.scenario.steps)
         rows[f"workers={w}"] = {
             "seconds": res.seconds, "episodes_per_s": episodes / res.seconds,
+            "wall_s": wall, "episodes_per_wall_s": episodes / wall,
+            "client_cpu_s": client_cpu, "workers_cpu_s": workers_cpu,
             "fraction_of_one_core_limit": episodes / res.seconds / lim, "where": res.where,
             "load_average": [before, load()],
         }  # fmt: skip
-        print(f"workers={w}: {res.seconds:.2f} s, {episodes / res.seconds:.0f} episodes/s "
-              f"({res.where}), load {rows[f'workers={w}']['load_average']}", flush=True)
+        print(f"workers={w}: episodes {res.seconds:.2f} s = {episodes / res.seconds:.0f} "
+              f"episodes/s; whole run_campaign {wall:.2f} s = {episodes / wall:.0f}/s "
+              f"({res.where}); CPU client {client_cpu:.2f} s + workers {workers_cpu:.2f} s; "
+              f"load {rows[f'workers={w}']['load_average']}", flush=True)
     for name in ("x", "u", "xhat", "u_source"):
         np.testing.assert_array_equal(results[1].dataset[name].values,
                                       results[workers].dataset[name].values)
-    rows["speedup"] = rows[f"workers={workers}"]["episodes_per_s"] / rows["workers=1"][
-        "episodes_per_s"]
-    print(f"speed-up of {workers} workers over 1: {rows['speedup']:.2f}x", flush=True)
+    one, many = rows["workers=1"], rows[f"workers={workers}"]
+    rows["speedup"] = many["episodes_per_s"] / one["episodes_per_s"]
+    rows["speedup_whole_run"] = one["wall_s"] / many["wall_s"]
+    # what an idle machine with `workers` cores would give if the CPU work of the run
+    # (client + workers) spread evenly over them and nothing waited: an upper bound
+    cpu_one = one["client_cpu_s"] + one["workers_cpu_s"]
+    cpu_many = many["client_cpu_s"] + many["workers_cpu_s"]
+    rows["speedup_cpu_bound"] = cpu_one / (cpu_many / workers)
+    print(f"speed-up of {workers} workers over 1: episodes {rows['speedup']:.2f}x, whole run "
+          f"{rows['speedup_whole_run']:.2f}x; CPU {cpu_one:.2f} s vs {cpu_many:.2f} s "
+          f"(upper bound on {workers} idle cores {rows['speedup_cpu_bound']:.2f}x)", flush=True)
     return rows
 
 
@@ -144,8 +207,12 @@ def main() -> None:
     ap.add_argument("--loop-episodes", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--parts", default="loop,cli,workers")
+    ap.add_argument("--parts", default="loop,cli,workers")  # and "phases"
     ap.add_argument("--out", default=None)
+    ap.add_argument("--phase-workers", default="1,2",
+                    help="--workers values for the 'phases' part")
+    ap.add_argument("--phase-pythonpath", default=None,
+                    help="PYTHONPATH of the code the 'phases' part profiles (default: this)")
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     problem = load_problem(args.scenario, args.overrides)
@@ -157,6 +224,10 @@ def main() -> None:
             res["loop"] = bench_loop(problem, design, args.loop_episodes, args.repeats)
         if "cli" in parts:
             res["cli"] = bench_cli(args.scenario, args.overrides, args.episodes, Path(tmp))
+        if "phases" in parts:
+            res["phases"] = bench_phases(args.scenario, args.overrides, args.episodes,
+                                         [int(w) for w in args.phase_workers.split(",")],
+                                         Path(tmp), args.phase_pythonpath)  # fmt: skip
         if "workers" in parts:
             res["workers"] = bench_workers(problem, design, args.episodes, args.workers,
                                            Path(tmp))  # fmt: skip

@@ -570,7 +570,10 @@ def local_cluster(workers: int) -> Iterator[Any]:
                 server.stop()
 
             cluster.sync(stop_http)
-        client = stack.enter_context(Client(cluster, security=security))
+        # not dask's default scheduler: every call here names this client, so nothing else
+        # in the process (xarray's writers, a user's dask code) is routed to the cluster, and
+        # the client can be closed from another thread (_close_in_background)
+        client = stack.enter_context(Client(cluster, security=security, set_as_default=False))
         from lossympc.sim._dask_plugins import IgnoreSigint, NoHttp
 
         client.register_plugin(IgnoreSigint())  # restarted workers too
@@ -627,7 +630,8 @@ def _connect(scheduler: str, tls: Mapping[str, str] | None = None) -> Iterator[A
         try:
             with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s",
                                   "distributed.comm.timeouts.tcp": f"{timeout}s"}):  # fmt: skip
-                box["client"] = Client(scheduler, timeout=f"{timeout}s", security=security)
+                box["client"] = Client(scheduler, timeout=f"{timeout}s", security=security,
+                                       set_as_default=False)
         except BaseException as exc:  # handed to the caller's thread
             box["error"] = exc
 
@@ -991,7 +995,7 @@ def _run_campaign(
 ) -> CampaignResult:
     """:func:`run_campaign` once the folder (if any) is locked."""
     from lossympc.sim.linear import EpisodeRunner, check_initial_feasibility
-    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE, write_results
+    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE
 
     manifest = read_manifest(folder) if folder is not None else None
     chunk_dir = None if folder is None else folder / CHUNKS_DIR
@@ -1156,7 +1160,66 @@ def _run_campaign(
             if bar is not None:
                 bar.close()
         seconds = time.perf_counter() - t0
+        # every chunk is in: the cluster (its workers' exit, ~0.3-0.8 s of waiting) closes
+        # in the background while the results are merged and written here
+        closing = stack.pop_all()
+    join_close = _close_in_background(closing) if dask_client is not None else closing.close
+    try:
+        result = _finish(problem, design, folder, chunk_dir, manifest, checkpoint, campaign_id,
+                         ranges, done, episodes, seed, chunk, seconds)  # fmt: skip
+    except BaseException:
+        with contextlib.suppress(Exception):  # the first error is the one to report
+            join_close()
+        raise
+    join_close()
+    ds, summary, risk = result
+    return CampaignResult(
+        ds, summary, risk, design, seed, episodes, chunk, len(todo), reused, seconds, where,
+        folder, sum(b - a for _, a, b in todo), design_source, design_seconds,
+    )
 
+
+def _close_in_background(stack: contextlib.ExitStack) -> Callable[[], None]:
+    """Close ``stack`` (a cluster or a connection) in a thread; the returned function waits
+    for it and raises what closing raised."""
+    box: dict[str, BaseException] = {}
+
+    def close() -> None:
+        try:
+            stack.close()
+        except BaseException as exc:  # handed to the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=close, name="lossympc-cluster-close", daemon=True)
+    thread.start()
+
+    def join() -> None:
+        thread.join()
+        if "error" in box:
+            raise box.pop("error")
+
+    return join
+
+
+def _finish(
+    problem: Problem,
+    design: Any,
+    folder: Path | None,
+    chunk_dir: Path | None,
+    manifest: dict[str, Any] | None,
+    checkpoint: bool,
+    campaign_id: str,
+    ranges: Sequence[tuple[int, int, int]],
+    done: Mapping[int, tuple[Any, Any] | None],
+    episodes: int,
+    seed: int,
+    chunk: int,
+    seconds: float,
+) -> tuple[Any, Any, dict[str, Any]]:
+    """Merge the chunks, write the results and complete the manifest; ``(ds, summary, risk)``."""
+    from lossympc.sim.results import write_results
+
+    scenario = problem.scenario
     # chunks of an earlier run (value None) are read from disk and verified again; the
     # chunks computed now are in memory
     parts = [
@@ -1186,10 +1249,7 @@ def _run_campaign(
         manifest = {**manifest, "complete": True}
         write_json_atomic(folder / MANIFEST_FILE, manifest)
         _clear_chunks(chunk_dir)
-    return CampaignResult(
-        ds, summary, risk, design, seed, episodes, chunk, len(todo), reused, seconds, where,
-        folder, sum(b - a for _, a, b in todo), design_source, design_seconds,
-    )
+    return ds, summary, risk
 
 
 def _scan_chunks(
@@ -1343,7 +1403,7 @@ def _run_on_dask(
                                 pure=False)  # fmt: skip
         futures[fut] = (j, start, stop)
     try:
-        for fut in as_completed(list(futures)):
+        for fut in as_completed(list(futures), loop=client.loop):
             j, start, stop = futures[fut]
             try:
                 result = fut.result()
