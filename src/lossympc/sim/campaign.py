@@ -508,8 +508,14 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
-#: Dask settings while a local cluster runs: no HTTP routes (no /metrics, no worker pages).
-_PRIVATE_CONFIG = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+#: Dask settings while a local cluster runs: no HTTP routes (no /metrics, no worker pages);
+#: no statistical profiler in the workers (a thread sampling the task's stack every 10 ms,
+#: for a dashboard these clusters do not have).
+_PRIVATE_CONFIG = {
+    "distributed.scheduler.http.routes": [],
+    "distributed.worker.http.routes": [],
+    "distributed.worker.profile.enabled": False,
+}
 #: Seconds a connection to a --scheduler may take (TCP connect and handshake), and the hard
 #: limit on the whole client start against a silent or hostile peer (twice it plus 5 s).
 CONNECT_TIMEOUT = 15.0
