@@ -221,3 +221,27 @@ def test_results_files_take_a_local_lock_under_a_distributed_default(tmp_path, m
     # may be empty); whatever asks must not get the distributed lock
     assert "distributed" not in seen, seen
     assert load_results(tmp_path / "r")[0].sizes["episode"] == 1
+
+
+def test_string_variables_are_character_arrays_read_back_as_strings(coupled, tmp_path):
+    """u_source and status go to episodes.nc as NetCDF character arrays (a string<n>
+    dimension, _Encoding utf-8: what xarray writes for dtype "S1"), not variable-length
+    strings (~0.5 s per 10,000 episodes each way); load_results gives the unicode arrays
+    back. A non-ASCII value keeps xarray's variable-length strings."""
+    import h5py
+
+    sc, design = coupled
+    ds, _ = simulate(sc, 3, 0, design=design)
+    ds["status"] = ds["status"].copy(data=ds["status"].values.copy())
+    ds["status"].values[0, 0] = "solvé"  # one non-ASCII value: that variable stays vlen
+    write_results(tmp_path, ds, summarize(ds))
+    with h5py.File(tmp_path / EPISODES_FILE) as f:
+        assert f["u_source"].dtype == np.dtype("S1")
+        assert f["u_source"].shape == (*ds["u_source"].shape, ds["u_source"].dtype.itemsize // 4)
+        assert f["status"].dtype.kind == "O"  # h5py's variable-length strings
+    back, _ = load_results(tmp_path)
+    for name in ("u_source", "status"):
+        assert back[name].dtype.kind == "U", name
+        np.testing.assert_array_equal(back[name].values, ds[name].values, err_msg=name)
+    same = xr.load_dataset(tmp_path / EPISODES_FILE, engine="h5netcdf")  # any xarray reader
+    np.testing.assert_array_equal(same["u_source"].values.astype(str), ds["u_source"].values)

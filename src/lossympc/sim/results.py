@@ -634,18 +634,54 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
     return nc, pq
 
 
+def _ascii_bytes(values: np.ndarray) -> np.ndarray | None:
+    """A NumPy unicode array (``<U{n}``) as the same strings in bytes (``S{n}``), or None
+    if one is not ASCII; a cast of the code points, no per-string work."""
+    n = values.dtype.itemsize // 4
+    if n == 0 or values.size == 0:
+        return None
+    codes = np.ascontiguousarray(values).view(np.uint32)
+    if int(codes.max()) >= 128:
+        return None
+    return codes.astype(np.uint8).view(f"S{n}").reshape(values.shape)
+
+
+#: Encoding keys of a string variable read from a file (dropped before it is written again).
+_STRING_ENCODING = frozenset({"char_dim_name", "dtype", "_Encoding", "original_shape", "source"})
+
+
+def _char_encoded(ds: Any) -> Any:
+    """``ds`` with its unicode data variables (``u_source``, ``status``) as NetCDF character
+    arrays (a ``string{n}`` dimension, attribute ``_Encoding = "utf-8"``): the file xarray
+    writes with ``encoding={name: {"dtype": "S1"}}``, which reads back as the same strings,
+    built without xarray's per-string encoding (variable-length strings took ~0.25 s per
+    500,000 to write and about as long to read; these take ~0.01 s). Non-ASCII variables
+    keep xarray's default (variable-length strings)."""
+    out = ds.copy(deep=False)
+    for name, var in ds.data_vars.items():
+        if var.dtype.kind != "U" or "_Encoding" in var.attrs:
+            continue
+        raw = _ascii_bytes(var.values)
+        if raw is not None:
+            out[name] = (var.dims, raw, {**var.attrs, "_Encoding": "utf-8"})
+            out[name].encoding = {k: v for k, v in var.encoding.items()  # a file's own string
+                                  if k not in _STRING_ENCODING}  # fmt: skip
+    return out
+
+
 def _to_netcdf(ds: Any, path: Path) -> None:
-    """``ds.to_netcdf(path, engine="h5netcdf")`` with a lock of this process: xarray's own
-    call asks dask which scheduler runs (importing ``distributed``, ~0.1-0.2 s) to pick a
-    lock, and needs a live scheduler when a distributed client is the default (see
-    :func:`_no_distributed_lock`); these arrays are NumPy, written here, in this thread."""
+    """``ds.to_netcdf(path, engine="h5netcdf")`` (string variables as character arrays,
+    :func:`_char_encoded`) with a lock of this process: xarray's own call asks dask which
+    scheduler runs (importing ``distributed``, ~0.1-0.2 s) to pick a lock, and needs a live
+    scheduler when a distributed client is the default (see :func:`_no_distributed_lock`);
+    these arrays are NumPy, written here, in this thread."""
     import threading
 
     from xarray.backends import H5NetCDFStore
 
     store = H5NetCDFStore.open(str(path), mode="w", lock=threading.Lock())
     try:
-        ds.dump_to_store(store)
+        _char_encoded(ds).dump_to_store(store)
     finally:
         store.close()
 
@@ -677,6 +713,9 @@ def load_results(out_dir: str | os.PathLike) -> tuple[Any, Any]:
             ds = _xr().load_dataset(nc, engine="h5netcdf")
     except ImportError as exc:
         raise ResultsError(f"cannot read {nc}: {exc} (h5netcdf needs h5py)") from None
+    for name, var in ds.data_vars.items():  # character arrays decode to object arrays
+        if var.dtype == object and var.size and isinstance(var.values.flat[0], str):
+            ds[name] = var.copy(data=var.values.astype(str))
     summary = pd.read_parquet(pq)
     summary.attrs["columns"] = summary_columns(pq)
     return ds, summary
