@@ -125,12 +125,13 @@ def bench_phases(scenario: str, overrides: list[str], episodes: int, workers: li
     """Seconds per phase of ``simulate --workers W`` (benchmarks/profile_simulate.py in a
     subprocess; ``pythonpath``: the code to profile, e.g. another checkout's src), first
     with an empty design cache, then with it warm."""
-    env = dict(os.environ, LOSSYMPC_CACHE_DIR=str(tmp / "cache-phases"))
+    env = dict(os.environ)
     if pythonpath:
         env["PYTHONPATH"] = pythonpath
     sets = [a for o in overrides for a in ("--set", o)]
     out: dict[str, Any] = {}
     for w in workers:
+        env["LOSSYMPC_CACHE_DIR"] = str(tmp / f"cache-phases-{w}")  # empty for each W
         for label in ("empty cache", "cached design"):
             folder = tmp / f"phases-{w}-{len(out)}"
             cmd = [sys.executable, str(PROFILE), "simulate", scenario, *sets, "--out",
