@@ -383,12 +383,13 @@ def _clear_chunks(chunk_dir: Path) -> None:
 
 def _remove_temporaries(chunk_dir: Path) -> None:
     """Delete half-written chunk files (``.chunk-*.tmp``: a writer interrupted, e.g. a
-    worker stopped with its cluster); they are never read."""
-    if not chunk_dir.is_dir():
-        return
-    for stray in chunk_dir.iterdir():
-        if _CHUNK_TMP.fullmatch(stray.name):
-            stray.unlink(missing_ok=True)
+    worker stopped with its cluster); they are never read. Quiet if the folder goes away
+    meanwhile (the cluster closes in the background while the finished campaign removes
+    its chunk folder)."""
+    with contextlib.suppress(FileNotFoundError, NotADirectoryError):
+        for stray in list(chunk_dir.iterdir()):
+            if _CHUNK_TMP.fullmatch(stray.name):
+                stray.unlink(missing_ok=True)
 
 
 def _chunk_path(folder: Path, j: int, suffix: str) -> Path:
