@@ -27,8 +27,12 @@ reuses it for every later chunk of the campaign (in this process: one runner for
 chunks). Rebuilding the design on each worker instead would cost the gain search (10 s for
 thesis-ch2) or, with K/L fixed, still about 1.6 s per worker. A chunk's episodes are
 simulated into stacked arrays (:meth:`~lossympc.sim.linear.EpisodeRunner.run_many`) and
-its summary rows computed from them (:func:`~lossympc.sim.results.summary_from_arrays`);
-the worker returns both, the client writes them. A worker that dies is replaced by its
+its summary rows computed from them (:func:`~lossympc.sim.results.summary_from_arrays`).
+On a private LocalCluster (``workers=W``: same machine, same folders) the worker stores the
+chunk's files itself and returns only their record, and the client reads the files back and
+verifies them (:func:`_load_chunk`): no arrays over TLS, no file writing in the client while
+the workers run. On another cluster (``client``, ``scheduler``: workers maybe elsewhere) the
+worker returns both and the client writes them. A worker that dies is replaced by its
 nanny and the scheduler reruns its task elsewhere (``distributed.scheduler.allowed-failures``
 times, default 3).
 
@@ -46,11 +50,14 @@ Files (``out_dir`` with ``checkpoint=True``):
   true once the merged files are written;
 - ``chunks/chunk-000123.npz`` and ``chunks/chunk-000123.parquet``: each chunk's recorded
   arrays (those of :meth:`~lossympc.sim.linear.EpisodeRunner.run`, stacked, plus
-  ``episode``) and summary rows, each written to a temporary file, flushed to disk and
-  renamed; then ``chunks/chunk-000123.json``, the chunk's record: the campaign id, its
+  ``episode``) and summary rows, each written to a temporary file and renamed (not
+  fsynced: after a crash, a file that never reached the disk fails its checksum and the
+  chunk runs again); then ``chunks/chunk-000123.json``, the chunk's record: the campaign id, its
   episodes and the SHA-256 of both files. Only a chunk whose record names this campaign and
-  whose files match the checksums counts as done, and the merged files are built from the
-  verified bytes. (NumPy's ``.npz``
+  whose files match the checksums counts as done. The merged files are built from the chunks
+  this run computed, held in memory (the arrays their files were written from: not read
+  back), and from the chunks of an earlier run found done, read and verified again at the
+  merge (a chunk file changed meanwhile is refused). (NumPy's ``.npz``
   rather than NetCDF: writing or reading one small NetCDF file through h5netcdf costs
   0.3-1 s, more than the chunk's episodes; the merged ``episodes.nc`` is built from the
   arrays by :func:`~lossympc.sim.results.episodes_dataset`, exactly as a sequential run
@@ -374,6 +381,17 @@ def _clear_chunks(chunk_dir: Path) -> None:
         chunk_dir.rmdir()
 
 
+def _remove_temporaries(chunk_dir: Path) -> None:
+    """Delete half-written chunk files (``.chunk-*.tmp``: a writer interrupted, e.g. a
+    worker stopped with its cluster); they are never read. Quiet if the folder goes away
+    meanwhile (the cluster closes in the background while the finished campaign removes
+    its chunk folder)."""
+    with contextlib.suppress(FileNotFoundError, NotADirectoryError):
+        for stray in list(chunk_dir.iterdir()):
+            if _CHUNK_TMP.fullmatch(stray.name):
+                stray.unlink(missing_ok=True)
+
+
 def _chunk_path(folder: Path, j: int, suffix: str) -> Path:
     return folder / f"chunk-{j:06d}{suffix}"
 
@@ -419,6 +437,19 @@ def _run_chunk(
     """A Dask task: episodes ``start .. stop-1`` of campaign ``token`` (see
     :class:`_ChunkRunner`); ``payload`` is scattered to each worker once."""
     return _worker_runner(token, payload, threading.get_ident())(seed, start, stop)
+
+
+def _run_and_store_chunk(
+    token: str, payload: bytes, seed: int, j: int, start: int, stop: int, chunk_dir: str,
+    campaign_id: str,
+) -> dict[str, Any]:
+    """A Dask task of a private local cluster (same machine, same folders): chunk ``j``
+    (episodes ``start .. stop-1``) run and stored by the worker itself
+    (:func:`_store_chunk`); returns only the chunk's record. The client then reads the files
+    back and verifies them against it (:func:`_load_chunk`) instead of receiving the arrays
+    (~7 MB per 1000 thesis-ch2 episodes) over TLS and writing them itself."""
+    result = _run_chunk(token, payload, seed, start, stop)
+    return _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
 
 
 # --------------------------------------------------------------------------- results
@@ -478,8 +509,14 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
-#: Dask settings while a local cluster runs: no HTTP routes (no /metrics, no worker pages).
-_PRIVATE_CONFIG = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+#: Dask settings while a local cluster runs: no HTTP routes (no /metrics, no worker pages);
+#: no statistical profiler in the workers (a thread sampling the task's stack every 10 ms,
+#: for a dashboard these clusters do not have).
+_PRIVATE_CONFIG = {
+    "distributed.scheduler.http.routes": [],
+    "distributed.worker.http.routes": [],
+    "distributed.worker.profile.enabled": False,
+}
 #: Seconds a connection to a --scheduler may take (TCP connect and handshake), and the hard
 #: limit on the whole client start against a silent or hostile peer (twice it plus 5 s).
 CONNECT_TIMEOUT = 15.0
@@ -540,7 +577,10 @@ def local_cluster(workers: int) -> Iterator[Any]:
                 server.stop()
 
             cluster.sync(stop_http)
-        client = stack.enter_context(Client(cluster, security=security))
+        # not dask's default scheduler: every call here names this client, so nothing else
+        # in the process (xarray's writers, a user's dask code) is routed to the cluster, and
+        # the client can be closed from another thread (_close_in_background)
+        client = stack.enter_context(Client(cluster, security=security, set_as_default=False))
         from lossympc.sim._dask_plugins import IgnoreSigint, NoHttp
 
         client.register_plugin(IgnoreSigint())  # restarted workers too
@@ -597,7 +637,8 @@ def _connect(scheduler: str, tls: Mapping[str, str] | None = None) -> Iterator[A
         try:
             with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s",
                                   "distributed.comm.timeouts.tcp": f"{timeout}s"}):  # fmt: skip
-                box["client"] = Client(scheduler, timeout=f"{timeout}s", security=security)
+                box["client"] = Client(scheduler, timeout=f"{timeout}s", security=security,
+                                       set_as_default=False)
         except BaseException as exc:  # handed to the caller's thread
             box["error"] = exc
 
@@ -653,10 +694,12 @@ def _plan(workers: int | None, scheduler: str | None, client: Any, episodes: int
 
 
 def _verified_chunk(
-    folder: Path, j: int, start: int, stop: int, campaign_id: str
+    folder: Path, j: int, start: int, stop: int, campaign_id: str,
+    expected: Mapping[str, Any] | None = None,
 ) -> tuple[bytes, bytes] | str:
     """The chunk's ``.npz`` and ``.parquet`` bytes if its record (``.json``) names this
-    campaign and these episodes and both files match their checksums; else why not."""
+    campaign and these episodes (and, given ``expected``, holds its checksums) and both
+    files match their checksums; else why not."""
     record_path = _chunk_path(folder, j, ".json")
     npz, pq = _chunk_path(folder, j, ".npz"), _chunk_path(folder, j, ".parquet")
     if not os.path.lexists(record_path):
@@ -672,6 +715,10 @@ def _verified_chunk(
         return f"belongs to another campaign ({record.get('campaign_id')!r})"
     if (record.get("chunk"), record.get("start"), record.get("stop")) != (j, start, stop):
         return "records other episodes"
+    if expected is not None and any(
+        record.get(k) != expected.get(k) for k in ("npz_sha256", "parquet_sha256")
+    ):
+        return "has a record other than the one its worker wrote (overwritten?)"
     data = []
     for path, key in ((npz, "npz_sha256"), (pq, "parquet_sha256")):
         try:
@@ -692,9 +739,14 @@ def _parse_chunk(npz: bytes, pq: bytes) -> tuple[dict, Any]:
     return arrays, pd.read_parquet(io.BytesIO(pq))
 
 
-def _load_chunk(folder: Path, j: int, start: int, stop: int, campaign_id: str) -> tuple[dict, Any]:
-    """A stored chunk, verified again (the merged files are built from verified bytes)."""
-    got = _verified_chunk(folder, j, start, stop, campaign_id)
+def _load_chunk(
+    folder: Path, j: int, start: int, stop: int, campaign_id: str,
+    record: Mapping[str, Any] | None = None,
+) -> tuple[dict, Any]:
+    """A stored chunk (by an earlier run, or by a worker), read and verified (merged from
+    verified bytes only); ``record``: the checksums the writer reported, which the record on
+    disk must repeat."""
+    got = _verified_chunk(folder, j, start, stop, campaign_id, record)
     name = _chunk_path(folder, j, ".npz")
     if isinstance(got, str):
         raise CampaignError(
@@ -715,9 +767,9 @@ def _load_chunk(folder: Path, j: int, start: int, stop: int, campaign_id: str) -
 
 def _store_chunk(
     folder: Path, j: int, start: int, stop: int, result: tuple[Any, Any], campaign_id: str
-) -> None:
+) -> dict[str, Any]:
     """Write the chunk's two files, then its record (campaign id, checksums): the record
-    written last marks the chunk as done."""
+    written last marks the chunk as done. Returns the record."""
     arrays, summary = result
     buf = io.BytesIO()
     np.savez(buf, **arrays)
@@ -725,12 +777,16 @@ def _store_chunk(
     buf = io.BytesIO()
     summary.to_parquet(buf, engine="pyarrow", index=False)
     pq = buf.getvalue()
-    write_bytes_atomic(_chunk_path(folder, j, ".npz"), npz)
-    write_bytes_atomic(_chunk_path(folder, j, ".parquet"), pq)
-    write_json_atomic(_chunk_path(folder, j, ".json"), {
+    # not fsynced: a file that did not reach the disk before a crash fails its checksum on
+    # --resume and its chunk runs again (fsync cost ~10 ms per 7 MB file)
+    write_bytes_atomic(_chunk_path(folder, j, ".npz"), npz, sync=False)
+    write_bytes_atomic(_chunk_path(folder, j, ".parquet"), pq, sync=False)
+    record = {
         "format": _CHUNK_FORMAT, "campaign_id": campaign_id, "chunk": j, "start": start,
         "stop": stop, "npz_sha256": _sha256(npz), "parquet_sha256": _sha256(pq),
-    })  # fmt: skip
+    }  # fmt: skip
+    write_json_atomic(_chunk_path(folder, j, ".json"), record, sync=False)
+    return record
 
 
 def _merge(
@@ -946,7 +1002,7 @@ def _run_campaign(
 ) -> CampaignResult:
     """:func:`run_campaign` once the folder (if any) is locked."""
     from lossympc.sim.linear import EpisodeRunner, check_initial_feasibility
-    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE, write_results
+    from lossympc.sim.results import EPISODES_FILE, SUMMARY_FILE
 
     manifest = read_manifest(folder) if folder is not None else None
     chunk_dir = None if folder is None else folder / CHUNKS_DIR
@@ -1041,6 +1097,8 @@ def _run_campaign(
     plan = _plan(workers, scheduler, client, episodes) if todo else "inprocess"
 
     with contextlib.ExitStack() as stack:
+        if checkpoint and plan == "local":  # runs once the cluster is closed (LIFO)
+            stack.callback(_remove_temporaries, chunk_dir)
         # the cluster starts (and its workers import) while the design runs here
         dask_client, where = _open(stack, plan, workers, scheduler, client, tls)
         try:
@@ -1078,9 +1136,7 @@ def _run_campaign(
             if checkpoint:
                 assert chunk_dir is not None
                 _store_chunk(chunk_dir, j, start, stop, result, campaign_id)
-                done[j] = None
-            else:
-                done[j] = result
+            done[j] = result  # merged from memory: the arrays just written, not re-read
 
         bar = _progress(progress, episodes, sum(b - a for i, a, b in ranges if i in done))
         t0 = time.perf_counter()
@@ -1092,19 +1148,91 @@ def _run_campaign(
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
             else:
                 blob = pickle.dumps((scenario, design, controller_factory))
+                # a private local cluster shares this machine's folders: its workers store
+                # their chunks themselves, and this process reads and verifies them
+                stored_by_workers = None
+                if checkpoint and plan == "local":
+                    assert chunk_dir is not None
+                    folder_ = chunk_dir
+
+                    def accept(j: int, start: int, stop: int, record: Any) -> None:
+                        done[j] = _load_chunk(folder_, j, start, stop, campaign_id, record)
+
+                    stored_by_workers = (str(chunk_dir), campaign_id, accept)
                 _run_on_dask(
-                    dask_client, blob, seed, todo, store, bar, on_chunk, done, ranges, episodes
+                    dask_client, blob, seed, todo, store, bar, on_chunk, done, ranges, episodes,
+                    stored_by_workers,
                 )
         finally:
             if bar is not None:
                 bar.close()
         seconds = time.perf_counter() - t0
+        # every chunk is in: the cluster (its workers' exit, ~0.3-0.8 s of waiting) closes
+        # in the background while the results are merged and written here
+        closing = stack.pop_all()
+    join_close = _close_in_background(closing) if dask_client is not None else closing.close
+    try:
+        result = _finish(problem, design, folder, chunk_dir, manifest, checkpoint, campaign_id,
+                         ranges, done, episodes, seed, chunk, seconds)  # fmt: skip
+    except BaseException:
+        with contextlib.suppress(Exception):  # the first error is the one to report
+            join_close()
+        raise
+    join_close()
+    ds, summary, risk = result
+    return CampaignResult(
+        ds, summary, risk, design, seed, episodes, chunk, len(todo), reused, seconds, where,
+        folder, sum(b - a for _, a, b in todo), design_source, design_seconds,
+    )
 
-    if checkpoint:
-        assert chunk_dir is not None
-        parts = [_load_chunk(chunk_dir, j, a, b, campaign_id) for j, a, b in ranges]
-    else:
-        parts = [done[j] for j, _, _ in ranges]  # type: ignore[misc]
+
+def _close_in_background(stack: contextlib.ExitStack) -> Callable[[], None]:
+    """Close ``stack`` (a cluster or a connection) in a thread; the returned function waits
+    for it and raises what closing raised."""
+    box: dict[str, BaseException] = {}
+
+    def close() -> None:
+        try:
+            stack.close()
+        except BaseException as exc:  # handed to the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=close, name="lossympc-cluster-close", daemon=True)
+    thread.start()
+
+    def join() -> None:
+        thread.join()
+        if "error" in box:
+            raise box.pop("error")
+
+    return join
+
+
+def _finish(
+    problem: Problem,
+    design: Any,
+    folder: Path | None,
+    chunk_dir: Path | None,
+    manifest: dict[str, Any] | None,
+    checkpoint: bool,
+    campaign_id: str,
+    ranges: Sequence[tuple[int, int, int]],
+    done: Mapping[int, tuple[Any, Any] | None],
+    episodes: int,
+    seed: int,
+    chunk: int,
+    seconds: float,
+) -> tuple[Any, Any, dict[str, Any]]:
+    """Merge the chunks, write the results and complete the manifest; ``(ds, summary, risk)``."""
+    from lossympc.sim.results import write_results
+
+    scenario = problem.scenario
+    # chunks of an earlier run (value None) are read from disk and verified again; the
+    # chunks computed now are in memory
+    parts = [
+        done[j] if done[j] is not None else _load_chunk(chunk_dir, j, a, b, campaign_id)  # type: ignore[arg-type]
+        for j, a, b in ranges
+    ]
     ds, summary = _merge(parts, episodes, scenario, design, seed)
     ds.attrs.update(
         run_seconds=seconds,
@@ -1128,10 +1256,7 @@ def _run_campaign(
         manifest = {**manifest, "complete": True}
         write_json_atomic(folder / MANIFEST_FILE, manifest)
         _clear_chunks(chunk_dir)
-    return CampaignResult(
-        ds, summary, risk, design, seed, episodes, chunk, len(todo), reused, seconds, where,
-        folder, sum(b - a for _, a, b in todo), design_source, design_seconds,
-    )
+    return ds, summary, risk
 
 
 def _scan_chunks(
@@ -1144,9 +1269,7 @@ def _scan_chunks(
     if not chunk_dir.is_dir():
         return done, notes
     ensure_dir(chunk_dir, "chunk folder")
-    for stray in chunk_dir.iterdir():
-        if _CHUNK_TMP.fullmatch(stray.name):
-            stray.unlink(missing_ok=True)
+    _remove_temporaries(chunk_dir)
     for j, start, stop in ranges:
         files = [_chunk_path(chunk_dir, j, s) for s in (".npz", ".parquet", ".json")]
         if not any(os.path.lexists(f) for f in files):
@@ -1209,6 +1332,10 @@ def _finished(problem: Problem, design: Any, folder: Path, manifest: dict) -> Ca
 
 
 def _progress(progress: bool | None, total: int, initial: int) -> Any:
+    """A tqdm bar, or None when there is none to show (``progress`` False, or None and
+    stderr is not a terminal: tqdm is then not even imported, ~0.06 s)."""
+    if progress is False or (progress is None and not _isatty(sys.stderr)):
+        return None
     from tqdm.auto import tqdm
 
     disable = None if progress is None else not progress
@@ -1222,6 +1349,13 @@ def _progress(progress: bool | None, total: int, initial: int) -> Any:
         dynamic_ncols=True,
         smoothing=0.1,
     )
+
+
+def _isatty(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or closed
+        return False
 
 
 def _tick(
@@ -1252,7 +1386,11 @@ def _run_on_dask(
     done: dict,
     ranges: Sequence[tuple[int, int, int]],
     episodes: int,
+    stored_by_workers: tuple[str, str, Callable[[int, int, int, Any], None]] | None = None,
 ) -> None:
+    """Run the chunks ``todo`` on ``client``; each result goes to ``store``. With
+    ``stored_by_workers = (chunk folder, campaign id, accept)`` the workers store their chunks
+    themselves and return the record, which goes to ``accept`` instead."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
@@ -1262,13 +1400,17 @@ def _run_on_dask(
     payload = client.scatter(blob, broadcast=True, hash=False)
     futures = {}
     for j, start, stop in todo:
-        fut = client.submit(
-            _run_chunk, token, payload, seed, start, stop,
-            key=f"lossympc-chunk-{j:06d}-{token}", pure=False,
-        )  # fmt: skip
+        key = f"lossympc-chunk-{j:06d}-{token}"
+        if stored_by_workers is None:
+            fut = client.submit(_run_chunk, token, payload, seed, start, stop, key=key,
+                                pure=False)  # fmt: skip
+        else:
+            fut = client.submit(_run_and_store_chunk, token, payload, seed, j, start, stop,
+                                stored_by_workers[0], stored_by_workers[1], key=key,
+                                pure=False)  # fmt: skip
         futures[fut] = (j, start, stop)
     try:
-        for fut in as_completed(list(futures)):
+        for fut in as_completed(list(futures), loop=client.loop):
             j, start, stop = futures[fut]
             try:
                 result = fut.result()
@@ -1277,7 +1419,10 @@ def _run_on_dask(
                     f"chunk {j} (episodes {start}..{stop - 1}): its workers died too often "
                     f"({exc}); finished chunks are saved, rerun with --resume"
                 ) from None
-            store(j, start, stop, result)
+            if stored_by_workers is None:
+                store(j, start, stop, result)
+            else:
+                stored_by_workers[2](j, start, stop, result)
             fut.release()
             _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
     finally:
