@@ -2,7 +2,8 @@
 
 The limit of a scenario is ``1 / (median controller step time x steps per episode)``
 episodes per second: what the episodes would reach if nothing but the controller's online
-work (``step_time``: observer + QP + buffer logic, as recorded by the simulator) took time.
+work (``step_time``: ``ctrl.step`` + ``ctrl.applied``, as recorded by the simulator; the
+actuator buffer is not in it) took time.
 Every figure below is given as episodes/s and as a fraction of the limit measured in the
 same process, with the 1-minute load average beside it (the machine is shared).
 
