@@ -110,11 +110,12 @@ def thesis_ch2_case(episodes: int = 6, seed: int = 0, reps: int = 20) -> tuple[d
 
 
 def episodes_per_second(sc: Any, design: Any, episodes: int = 300, seed: int = 0) -> float:
-    """``thesis-ch2`` episodes per second of :class:`EpisodeRunner`, in this process."""
+    """``thesis-ch2`` episodes per second of :class:`EpisodeRunner.run_many` (what
+    ``simulate`` and campaigns call; lanes built in a warm-up call first), in this process."""
     runner = EpisodeRunner(sc, design)
+    runner.run_many(seed, range(episodes, 2 * episodes))  # warm-up: lanes, caches
     t0 = time.perf_counter()
-    for i in range(episodes):
-        runner.run(seed, i)
+    runner.run_many(seed, range(episodes))
     return episodes / (time.perf_counter() - t0)
 
 
