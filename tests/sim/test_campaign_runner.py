@@ -38,3 +38,19 @@ def test_chunk_tasks_in_two_threads_match_fresh_runners():
             np.testing.assert_array_equal(got[start][name], ref[name], err_msg=name)
     info = campaign._worker_runner.cache_info()
     assert info.hits >= 2  # built once per thread, reused by its second chunk
+
+
+def test_default_chunk_fills_the_lock_step_lanes_on_a_private_cluster():
+    """On a LocalCluster of known size, chunks are large enough for every lock-step lane
+    (16 lanes x 64 episodes) where the campaign allows 4 chunks per worker; a cluster of
+    unknown size keeps ~40 small chunks; in process ~10 chunks."""
+    from lossympc.sim.campaign import default_chunk
+    from lossympc.sim.linear import _EPISODES_PER_LANE, DEFAULT_LANES
+
+    full = DEFAULT_LANES * _EPISODES_PER_LANE
+    assert default_chunk(10_000, workers=2) >= full
+    assert default_chunk(10_000, workers=2) * 2 * 4 >= 10_000 - 2 * full  # ~4 per worker
+    assert default_chunk(800, workers=2) == 100  # small campaigns: still 4 per worker
+    assert default_chunk(10_000) == 250
+    assert default_chunk(10_000, in_process=True) == 1000
+    assert default_chunk(1, workers=4) == 1

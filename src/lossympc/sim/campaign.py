@@ -293,13 +293,21 @@ def input_hashes(inputs: Mapping[str, str]) -> dict[str, dict[str, str]]:
 # --------------------------------------------------------------------------- helpers
 
 
-def default_chunk(episodes: int, in_process: bool = False) -> int:
-    """Episodes per chunk when none is given: on a cluster about 40 chunks, at most 250
-    episodes each (a chunk of thesis-ch2 is then at most about a second of one core); in
-    this process (``in_process``) about 10 chunks, at most 1000 episodes each: chunks there
-    only checkpoint, and each costs its files (~25 ms), so fewer is faster."""
+def default_chunk(episodes: int, in_process: bool = False, workers: int | None = None) -> int:
+    """Episodes per chunk when none is given: on a cluster of unknown size about 40 chunks,
+    at most 250 episodes each (a chunk of thesis-ch2 is then well under a second of one
+    core); on a private LocalCluster of ``workers`` workers about 4 chunks per worker, at
+    most 1024 each; in this process (``in_process``) about 10 chunks, at most 1000 each:
+    chunks there only checkpoint, and each costs its files (~25 ms), so fewer is faster.
+
+    Large chunks matter because a chunk's episodes run in lock-step, up to 16 lanes of one
+    per 64 episodes (:class:`~lossympc.sim.linear.EpisodeRunner`): chunks of 250 run on 4
+    lanes. Measured on thesis-ch2, 10,000 episodes, 2 workers: episode time 3.9 s with
+    chunks of 250, 3.3 s with 1250 (one process: 5.1 s)."""
     if in_process:
         return max(1, min(4 * _MAX_DEFAULT_CHUNK, math.ceil(episodes / 10)))
+    if workers is not None:
+        return max(1, min(1024, math.ceil(episodes / (4 * max(workers, 1)))))
     return max(1, min(_MAX_DEFAULT_CHUNK, math.ceil(episodes / 40)))
 
 
@@ -1042,7 +1050,9 @@ def _run_campaign(
         seed = problem.scenario.seed or 0
     seed = _int_arg(seed, "--seed", 0)
     if chunk is None:
-        chunk = default_chunk(episodes, _plan(workers, scheduler, client, episodes) == "inprocess")
+        plan = _plan(workers, scheduler, client, episodes)
+        local = (workers if workers is not None else _cpus()) if plan == "local" else None
+        chunk = default_chunk(episodes, plan == "inprocess", local)
     chunk = _int_arg(chunk, "--chunk", 1)
     raw = _normal(problem.raw)
     inputs = input_hashes(problem.inputs) if checkpoint else {}
