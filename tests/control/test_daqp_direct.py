@@ -23,8 +23,9 @@ from lossympc.models.lti import dlqr
 from lossympc.sets.polytope import Polytope
 
 
-def coupled_tube(seed: int = 2, N: int = 6) -> LinearMPC:
-    """A coupled, open-loop unstable 4-state, 2-input tube OCP with a non-box tube."""
+def coupled_tube(seed: int = 2, N: int = 6, initial: str = "tube") -> LinearMPC:
+    """A coupled, open-loop unstable 4-state, 2-input tube OCP with a non-box tube
+    (``initial="fixed"``: the nominal OCP, whose linear term varies with the state)."""
     rng = np.random.default_rng(seed)
     n, m = 4, 2
     A = np.eye(n) + 0.1 * rng.normal(size=(n, n)) + 0.05 * np.triu(np.ones((n, n)), 1)
@@ -36,7 +37,7 @@ def coupled_tube(seed: int = 2, N: int = 6) -> LinearMPC:
     box = Polytope.from_box
     return LinearMPC(
         A, B, Q, R, P, N, box([-2.0] * n, [2.0] * n), box([-1.0] * m, [1.0] * m),
-        box([-0.5] * n, [0.5] * n), initial="tube", S=S,
+        box([-0.5] * n, [0.5] * n), initial=initial, S=S if initial == "tube" else None,
     )  # fmt: skip
 
 
@@ -57,13 +58,16 @@ def test_fast_path_is_used_on_a_known_daqp():
     assert mpc.qp.solve_affine == mpc.qp._solve_affine_direct
 
 
-def test_direct_matches_model_step_by_step(monkeypatch):
-    """Same warm-started sequence (with a failure and cold restarts) on both paths."""
-    fast = coupled_tube().qp
+@pytest.mark.parametrize("initial", ["tube", "fixed"])
+def test_direct_matches_model_step_by_step(monkeypatch, initial):
+    """Same warm-started sequence (with a failure and cold restarts) on both paths; in
+    fixed mode the linear term changes with the state (the f update of the warm mask)."""
+    fast = coupled_tube(initial=initial).qp
     monkeypatch.setattr(qp_module.daqp_direct, "available", lambda: False)
-    slow = coupled_tube().qp
+    slow = coupled_tube(initial=initial).qp
     assert fast._direct is not None and slow._direct is None and slow._model is not None
-    xs = states(60)
+    assert fast._f_is_zero == (initial == "tube")
+    xs = states(60) * (1.0 if initial == "tube" else 0.3)
     seen_fail = False
     for k, x in enumerate(xs):
         if k in (0, 25):
@@ -75,6 +79,8 @@ def test_direct_matches_model_step_by_step(monkeypatch):
             assert b[0] is None
             continue
         np.testing.assert_array_equal(a[0], b[0])
+        if initial == "fixed":  # DAQP's own objective, on both paths
+            assert a[3] == b[3] and a[3] == pytest.approx(fast.objective(a[0], x), abs=1e-9)
     assert seen_fail
 
 

@@ -262,9 +262,12 @@ def _agrees_with_model() -> bool:
         model.setup(H.copy(), fm, A.copy(), bu0.copy(), bl0.copy(), np.zeros(5, np.intc))
         model.settings = {"primal_tol": 1e-6}
         for shift, cold in ((0.0, True), (0.5, False), (-0.3, False)):
-            bu[3] = -0.2 + shift  # DirectDAQP reads bu in place
+            bu[3] = -0.2 + shift  # DirectDAQP reads bu (and f) in place
+            kw: dict[str, Any] = {"sense": np.zeros(5, np.intc)} if cold else {}
+            if fd is not None:  # a linear term that changes too (the f update)
+                fd[...] = f * (1.0 + shift)
+                kw["f"] = fd.copy()
             flag, iters = d.step(cold)
-            kw = {"sense": np.zeros(5, np.intc)} if cold else {}
             model.update(bupper=bu.copy(), **kw)
             z, _fval, mflag, info = model.solve()
             if flag != mflag or iters != info["iterations"]:

@@ -434,6 +434,9 @@ class ParametricQP:
         Su, cu, Sl, cl = form.Su, form.bu0, form.Sl, form.bl0
         self._layout(Su, cu, Sl, cl)
         self._sense0 = np.zeros(cu.size, dtype=np.intc)
+        self._f_is_zero = form.f_is_zero
+        self._direct: DirectDAQP | None = None
+        self._model = None
         if r.empty:  # never reaches the solver (see solve_fast)
             return
         if not hasattr(daqp, "Model"):
@@ -445,7 +448,6 @@ class ParametricQP:
         # keeps no v = R^-T f, and each bound update costs O(m) instead of O(m nz)
         # (it recomputes d = b + M v in full otherwise; 6.7 -> 0.9 us for the 6-state
         # tube of benchmarks/README.md). Same minimizer, same iterations.
-        self._f_is_zero = form.f_is_zero
         f_arg = None if self._f_is_zero else self._f
         valid = set(daqp.Model().settings)  # DAQP's settings, known before any setup
         unknown = set(self._options) - valid
@@ -455,8 +457,6 @@ class ParametricQP:
                 f"{sorted(valid)}"
             )
         settings = {"primal_tol": self.eps, **self._options}
-        self._direct: DirectDAQP | None = None
-        self._model = None
         if set(settings) <= {"primal_tol"} and daqp_direct.available():
             # the same DAQP through its C API (no per-call allocations; daqp_direct.py)
             try:
@@ -643,7 +643,7 @@ class ParametricQP:
         ok = z is not None
         if not ok:
             z = np.full(self.n_z, np.nan)
-        elif math.isnan(fval):  # DAQP reports none for f = None (a zero linear term)
+        elif self._is_daqp and self._f_is_zero:  # DAQP reports none for f = None
             fval = 0.5 * float(z @ self.H.dot(z))
         return QPResult(z, status, ok, iters, time.perf_counter() - t0, fval)
 
