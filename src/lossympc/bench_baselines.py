@@ -306,7 +306,10 @@ def _cold_mask(T: int, starts: Sequence[int] | None) -> list[bool]:
     return mask
 
 
-def _daqp_model(qp: ParametricQP) -> tuple[Any, ...]:
+def _daqp_form(qp: ParametricQP) -> tuple[Any, ...]:
+    """DAQP's form of ``qp`` and the per-call vectors: ``(form, M, c, out, varying, H, f,
+    A, bu, bl)`` (``f`` is None where the linear term is zero for every θ; ``f``, ``bu``,
+    ``bl`` are views of one buffer, ``out`` its θ-dependent part, see :func:`_vectors`)."""
     form = qp.solver_form(simple_bounds=True)
     if form.empty:
         raise ValueError("the QP's constraints are inconsistent for every theta; nothing to time")
@@ -315,9 +318,15 @@ def _daqp_model(qp: ParametricQP) -> tuple[Any, ...]:
     f, bu, bl = buf[:nz], buf[nz : nz + nu], buf[nz + nu :]
     H = np.array(form.H, order="C")
     A = np.array(form.A, order="C")
+    return form, M, c, out, varying, H, None if form.f_is_zero else f, A, bu, bl
+
+
+def _daqp_model(qp: ParametricQP) -> tuple[Any, ...]:
+    form, M, c, out, varying, H, f, A, bu, bl = _daqp_form(qp)
+    nu = bu.size
     sense0 = np.zeros(nu, dtype=np.intc)
     model = daqp.Model()
-    flag, _ = model.setup(H, None if form.f_is_zero else f, A, bu, bl, sense0)
+    flag, _ = model.setup(H, f, A, bu, bl, sense0)
     if flag < 0:
         raise RuntimeError(f"DAQP setup failed (exit flag {flag})")
     model.settings = {"primal_tol": qp.eps}
@@ -422,15 +431,9 @@ def daqp_c_warm(
     """
     if not daqp_direct.available():
         raise ValueError("DAQP's C API is not usable with this daqp (daqp_direct.available)")
-    form = qp.solver_form(simple_bounds=True)
-    if form.empty:
-        raise ValueError("the QP's constraints are inconsistent for every theta; nothing to time")
-    M, c, buf, varying, out = _vectors(form)
-    nz, nu = qp.n_z, form.bu0.size
-    f, bu, bl = buf[:nz], buf[nz : nz + nu], buf[nz + nu :]
-    A = np.array(form.A, order="C")
-    d = daqp_direct.DirectDAQP(np.array(form.H, order="C"), None if form.f_is_zero else f,
-                               A, bu, bl, nu - A.shape[0], qp.eps)  # fmt: skip
+    form, M, c, out, varying, H, f, A, bu, bl = _daqp_form(qp)
+    nz = qp.n_z
+    d = daqp_direct.DirectDAQP(H, f, A, bu, bl, bu.size - A.shape[0], qp.eps)
     thetas = np.ascontiguousarray(thetas, dtype=float)
     T = thetas.shape[0]
     cold_at = _cold_mask(T, starts)

@@ -38,7 +38,7 @@ import numpy as np
 
 from lossympc.control.qp import ControlError, ParametricQP, Solver
 
-__all__ = ["HRep", "LinearMPC", "MPCSolution", "as_hrep"]
+__all__ = ["HRep", "LinearMPC", "MPCSolution", "as_hrep", "condense", "stacked_state_weight"]
 
 #: ``(H, h)`` meaning ``{v : H v <= h}``.
 HRep = tuple[np.ndarray, np.ndarray]
@@ -136,6 +136,32 @@ def as_hrep(name: str, P: Any, dim: int) -> HRep | None:
     return H, h
 
 
+def condense(A: np.ndarray, B: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(Phi, Gamma)`` of the stacked prediction ``xbar = Phi xbar_0 + Gamma ubar``
+    (2.21), ``i = 0..N``: ``Phi`` ``((N+1) n, n)`` = ``[I; A; ...; A^N]``, ``Gamma``
+    ``((N+1) n, N m)`` with block ``(i, j)`` = ``A^(i-1-j) B`` for ``j < i``."""
+    n, m = B.shape
+    Apow = [np.eye(n)]
+    for _ in range(N):
+        Apow.append(A @ Apow[-1])
+    Gamma = np.zeros(((N + 1) * n, N * m))
+    for i in range(1, N + 1):
+        for j in range(i):
+            Gamma[i * n : (i + 1) * n, j * m : (j + 1) * m] = Apow[i - 1 - j] @ B
+    return np.vstack(Apow), Gamma
+
+
+def stacked_state_weight(Q: np.ndarray, P: np.ndarray, N: int) -> np.ndarray:
+    """``blockdiag(Q, ..., Q, P)`` (``N`` copies of ``Q``): the state cost of (2.39)-(2.40)
+    on the stacked prediction ``x̄_0..x̄_N``."""
+    n = Q.shape[0]
+    Qbar = np.zeros(((N + 1) * n, (N + 1) * n))
+    for i in range(N):
+        Qbar[i * n : (i + 1) * n, i * n : (i + 1) * n] = Q
+    Qbar[N * n :, N * n :] = P
+    return Qbar
+
+
 # --------------------------------------------------------------------------- LinearMPC
 
 
@@ -221,20 +247,9 @@ class LinearMPC:
         self.X, self.U, self.Xf, self.X_first, self.S = X, U, Xf, X0, S
 
         # condensing: xbar = Phi xbar_0 + Gamma ubar (stacked i = 0..N)
-        Apow = [np.eye(n)]
-        for _ in range(N):
-            Apow.append(A @ Apow[-1])
-        Phi = np.vstack(Apow)
-        Gamma = np.zeros(((N + 1) * n, N * m))
-        for i in range(1, N + 1):
-            for j in range(i):
-                Gamma[i * n : (i + 1) * n, j * m : (j + 1) * m] = Apow[i - 1 - j] @ B
+        Phi, Gamma = condense(A, B, N)
         self.Phi, self.Gamma = Phi, Gamma
-
-        Qbar = np.zeros(((N + 1) * n, (N + 1) * n))
-        for i in range(N):
-            Qbar[i * n : (i + 1) * n, i * n : (i + 1) * n] = Q
-        Qbar[N * n :, N * n :] = P
+        Qbar = stacked_state_weight(Q, P, N)
         Rbar = np.kron(np.eye(N), R)
         tube = initial == "tube"
         nx0 = n if tube else 0

@@ -28,6 +28,7 @@ and a NaN ``z``.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -76,6 +77,12 @@ DAQP_STATUS: dict[int, str] = {
     -7: "time_limit",
     -8: "unsupported",
 }
+
+@functools.cache
+def _daqp_setting_names() -> frozenset[str]:
+    """DAQP's settings (known before any setup; read once)."""
+    return frozenset(daqp.Model().settings)
+
 
 _STATUS_THETA = "infeasible (theta-only constraint)"
 _STATUS_EMPTY = "infeasible (constraints inconsistent for every theta)"
@@ -449,7 +456,7 @@ class ParametricQP:
         # (it recomputes d = b + M v in full otherwise; 6.7 -> 0.9 us for the 6-state
         # tube of benchmarks/README.md). Same minimizer, same iterations.
         f_arg = None if self._f_is_zero else self._f
-        valid = set(daqp.Model().settings)  # DAQP's settings, known before any setup
+        valid = _daqp_setting_names()
         unknown = set(self._options) - valid
         if unknown:
             raise ControlError(

@@ -28,7 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from lossympc.control.linear_mpc import MPCSolution, _square, as_hrep
+from lossympc.control.linear_mpc import (
+    MPCSolution,
+    _square,
+    as_hrep,
+    condense,
+    stacked_state_weight,
+)
 from lossympc.control.qp import ControlError, ParametricQP, Solver
 from lossympc.sets.zonotope import Zonotope
 
@@ -115,23 +121,13 @@ class ZonotopeTubeMPC:
         self.A, self.B, self.Q, self.R, self.P, self.N = A, B, Q, R, P, N
         self.n, self.m, self.n_xi, self.Z = n, m, p, Z
 
-        Apow = [np.eye(n)]
-        for _ in range(N):
-            Apow.append(A @ Apow[-1])
-        Phi = np.vstack(Apow)
-        Gamma = np.zeros(((N + 1) * n, N * m))
-        for i in range(1, N + 1):
-            for j in range(i):
-                Gamma[i * n : (i + 1) * n, j * m : (j + 1) * m] = Apow[i - 1 - j] @ B
+        Phi, Gamma = condense(A, B, N)
         self.Phi, self.Gamma = Phi, Gamma
         # x̄ = Ez z + Phi x + off, z = [ξ, ū]
         Ez = np.hstack([-Phi @ Gz, Gamma])
         off = -Phi @ c
         nz = p + N * m
-        Qbar = np.zeros(((N + 1) * n, (N + 1) * n))
-        for i in range(N):
-            Qbar[i * n : (i + 1) * n, i * n : (i + 1) * n] = Q
-        Qbar[N * n :, N * n :] = P
+        Qbar = stacked_state_weight(Q, P, N)
         Hqp = Ez.T @ Qbar @ Ez
         Hqp[p:, p:] += np.kron(np.eye(N), R)
         Hqp = 0.5 * (Hqp + Hqp.T)
