@@ -120,11 +120,16 @@ def test_link_delay_jitter_duplicates(thesis, loop_factory, tmp_path):
     hold = {"sc": 0.002, "ca": 0.002}
     log, checks = lp.run(100, seed=2, delay=hold, jitter={"sc": 0.001, "ca": 0.001},
                          duplicate={"sc": 0.4, "ca": 0.4})
-    # the C-A hold is in every round trip of a control packet computed from its measurement
-    # (one answered without it, the measurement being late, may beat the measurement's send)
-    rtt = log.extra["rtt"][np.isfinite(log.extra["rtt"]) & log.run["y_received"]]
-    assert rtt.size > 15 and rtt.min() >= 0.002
+    # the C-A hold is in every round trip of a control packet that reached the plant after
+    # its measurement left it (one answered without the measurement, that being late under
+    # load, may come back before the measurement's send: its rtt is shorter than the holds)
     packets = pd.read_parquet(tmp_path / "packets.parquet")
+    first = packets.groupby(["path", "event", "step"]).t.min()
+    meas_sent, ctrl_in = first["sc", "sent"], first["ca", "received"]
+    after = ctrl_in.index[ctrl_in.values > meas_sent.reindex(ctrl_in.index).values]
+    rtt = log.extra["rtt"][after[after < len(log.extra["rtt"])]]
+    rtt = rtt[np.isfinite(rtt)]
+    assert rtt.size > 15 and rtt.min() >= 0.002
     ca = packets[packets.path == "ca"]
     dups = ca[ca.event == "duplicate"]
     assert len(dups) > 5
