@@ -771,8 +771,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_EXIT_FREEZE: list[bool] = []
+
+
+def _freeze_at_exit() -> None:
+    """At interpreter exit, leave the objects alive then out of the final garbage collection
+    (``gc.freeze`` in an ``atexit`` handler, registered once): the operating system frees
+    them anyway, and that collection over what a command imported (pandas, xarray, SciPy,
+    dask: several 100,000 objects) took ~0.3 s of a ``simulate`` run's exit. Other ``atexit``
+    handlers (temporary folders, logging, HDF5), file flushes and module teardown still run;
+    a process that calls :func:`main` and goes on (tests) is unaffected until it exits."""
+    if not _EXIT_FREEZE:
+        import atexit
+        import gc
+
+        atexit.register(gc.freeze)
+        _EXIT_FREEZE.append(True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    _freeze_at_exit()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

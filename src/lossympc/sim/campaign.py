@@ -740,10 +740,17 @@ def _verified_chunk(
 
 
 def _parse_chunk(npz: bytes, pq: bytes) -> tuple[dict, Any]:
+    """The arrays and summary rows of a chunk's verified file bytes; byte-string arrays (the
+    ASCII string arrays :func:`_store_chunk` writes as bytes) come back as unicode."""
     import pandas as pd
+
+    from lossympc.sim.results import _ascii_str
 
     with np.load(io.BytesIO(npz), allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
+    for k, v in arrays.items():
+        if v.dtype.kind == "S":
+            arrays[k] = _ascii_str(v)
     return arrays, pd.read_parquet(io.BytesIO(pq))
 
 
@@ -777,14 +784,22 @@ def _store_chunk(
     folder: Path, j: int, start: int, stop: int, result: tuple[Any, Any], campaign_id: str
 ) -> dict[str, Any]:
     """Write the chunk's two files, then its record (campaign id, checksums): the record
-    written last marks the chunk as done. Returns the record."""
+    written last marks the chunk as done. Returns the record. String arrays that are ASCII
+    (``u_source``, ``status``) are stored as bytes (``S{n}``; :func:`_parse_chunk` turns
+    them back into unicode): 3 of a thesis-ch2 chunk's 7.2 MB were those strings."""
+    from lossympc.sim.results import _ascii_bytes
+
     arrays, summary = result
+    stored = {}
+    for k, v in arrays.items():  # ASCII strings as bytes: 1 byte a character instead of 4
+        raw = _ascii_bytes(v) if v.dtype.kind == "U" else None
+        stored[k] = v if raw is None else raw
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    npz = buf.getvalue()
+    np.savez(buf, **stored)
+    npz = buf.getbuffer()  # no copy: hashed and written from the buffer
     buf = io.BytesIO()
     summary.to_parquet(buf, engine="pyarrow", index=False)
-    pq = buf.getvalue()
+    pq = buf.getbuffer()
     # not fsynced: a file that did not reach the disk before a crash fails its checksum on
     # --resume and its chunk runs again (fsync cost ~10 ms per 7 MB file)
     write_bytes_atomic(_chunk_path(folder, j, ".npz"), npz, sync=False)

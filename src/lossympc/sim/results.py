@@ -453,12 +453,33 @@ def _dataset_parts(
     return data, coords, attrs
 
 
+#: Points per block of :func:`_outside` (the ``(facets, block)`` product stays in cache).
+_BLOCK = 4096
+
+
 def _outside(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray], tol: float) -> np.ndarray:
-    """``(..., d)`` points -> bool ``(...)``: outside ``{z : A z <= b + tol}``."""
+    """``(..., d)`` points -> bool ``(...)``: outside ``{z : A z <= b + tol}``, i.e. some row
+    has ``A_i z - b_i > tol`` (a NaN row counts as inside, as in ``np.any(A z - b > tol)``).
+
+    Computed in blocks of :data:`_BLOCK` points as ``A @ Z.T - b[:, None]`` and the
+    NaN-ignoring maximum over the rows: the values of ``points @ A.T - b`` per row, without
+    the ``(points, facets)`` temporary (27 MB for 51,000 points of a 66-facet set; ~2x
+    faster)."""
     A, b = hrep
-    ex = points @ A.T
-    ex -= b  # in place: the same values as ``points @ A.T - b``, one temporary less
-    return np.any(ex > tol, axis=-1)
+    d = points.shape[-1]
+    flat = points.reshape(-1, d)
+    out = np.zeros(flat.shape[0], dtype=bool)
+    if A.shape[0] == 0 or flat.shape[0] == 0:
+        return out.reshape(points.shape[:-1])
+    col = np.asarray(b, dtype=float)[:, None]
+    buf = np.empty((A.shape[0], min(_BLOCK, flat.shape[0])))
+    for s in range(0, flat.shape[0], _BLOCK):
+        blk = flat[s:s + _BLOCK]
+        ex = buf[:, : blk.shape[0]]
+        np.matmul(A, blk.T, out=ex)
+        ex -= col
+        np.greater(np.fmax.reduce(ex, axis=0), tol, out=out[s:s + blk.shape[0]])
+    return out.reshape(points.shape[:-1])
 
 
 def _excess(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -644,6 +665,19 @@ def _ascii_bytes(values: np.ndarray) -> np.ndarray | None:
     if int(codes.max()) >= 128:
         return None
     return codes.astype(np.uint8).view(f"S{n}").reshape(values.shape)
+
+
+def _ascii_str(raw: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`_ascii_bytes`: ASCII bytes (``S{n}``) as unicode (``<U{n}``),
+    a cast of the bytes (``raw.astype(str)`` decodes each string: ~5 ms per 50,000). Raises
+    ValueError on a byte >= 128 (not what :func:`_ascii_bytes` writes)."""
+    n = raw.dtype.itemsize
+    if n == 0 or raw.size == 0:
+        return raw.astype(str)
+    codes = np.ascontiguousarray(raw).view(np.uint8)
+    if int(codes.max()) >= 128:
+        raise ValueError("a byte string holds a non-ASCII byte")
+    return codes.astype(np.uint32).view(f"<U{n}").reshape(raw.shape)
 
 
 #: Encoding keys of a string variable read from a file (dropped before it is written again).
