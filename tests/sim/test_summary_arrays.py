@@ -126,7 +126,7 @@ def _reference(a: dict, scenario, design, seed: int) -> pd.DataFrame:
 
 
 @pytest.mark.parametrize("scheme", ["dropout-output-feedback", "tube"])
-@pytest.mark.parametrize("block", [7, 2048])
+@pytest.mark.parametrize("block", [7 * 23 * 5, 2**17])  # 7 points a block for E; default
 def test_summary_rows_match_a_plain_per_step_reference(scheme, block, monkeypatch):
     monkeypatch.setattr(results, "_BLOCK", block)
     rng = np.random.default_rng(11 if scheme == "tube" else 5)
@@ -168,8 +168,8 @@ def test_points_at_the_tolerance_are_told_apart():
         pts[i] = A[i % 66] * (b[i % 66] + TOL + sign * 1e-9)
         want[i] = bool(np.any(A @ pts[i] - b > TOL))
     assert 0 < want.sum() < 50
-    for block in (1, 4, 7, 49, 50, 2048):
-        old, results._BLOCK = results._BLOCK, block
+    for points in (1, 4, 7, 49, 50, 2048):  # points a block
+        old, results._BLOCK = results._BLOCK, points * 66 * 3
         try:
             np.testing.assert_array_equal(results._outside(pts, (A, b), TOL), want)
             np.testing.assert_array_equal(

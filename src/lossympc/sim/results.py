@@ -453,28 +453,31 @@ def _dataset_parts(
     return data, coords, attrs
 
 
-#: Points per block of :func:`_outside` (the ``(facets, block)`` product stays in cache).
-_BLOCK = 4096
+#: Products ``facets x dimension x points`` per block of :func:`_outside`: a block's
+#: ``(facets, points)`` values stay in cache, and its product is small enough that OpenBLAS
+#: runs it in the calling thread (from 2**18 it wakes its threads, which cost ~10x on a
+#: loaded machine, once per block).
+_BLOCK = 2**17
 
 
 def _outside(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray], tol: float) -> np.ndarray:
     """``(..., d)`` points -> bool ``(...)``: outside ``{z : A z <= b + tol}``, i.e. some row
     has ``A_i z - b_i > tol`` (a NaN row counts as inside, as in ``np.any(A z - b > tol)``).
 
-    Computed in blocks of :data:`_BLOCK` points as ``A @ Z.T - b[:, None]`` and the
-    NaN-ignoring maximum over the rows: the values of ``points @ A.T - b`` per row, without
-    the ``(points, facets)`` temporary (27 MB for 51,000 points of a 66-facet set; ~2x
-    faster)."""
+    Computed in blocks of points as ``A @ Z.T - b[:, None]`` and the NaN-ignoring maximum
+    over the rows, without the ``(points, facets)`` temporary of ``points @ A.T`` (27 MB for
+    51,000 points of a 66-facet set)."""
     A, b = hrep
     d = points.shape[-1]
     flat = points.reshape(-1, d)
     out = np.zeros(flat.shape[0], dtype=bool)
     if A.shape[0] == 0 or flat.shape[0] == 0:
         return out.reshape(points.shape[:-1])
+    step = max(1, _BLOCK // (A.shape[0] * max(d, 1)))
     col = np.asarray(b, dtype=float)[:, None]
-    buf = np.empty((A.shape[0], min(_BLOCK, flat.shape[0])))
-    for s in range(0, flat.shape[0], _BLOCK):
-        blk = flat[s:s + _BLOCK]
+    buf = np.empty((A.shape[0], min(step, flat.shape[0])))
+    for s in range(0, flat.shape[0], step):
+        blk = flat[s:s + step]
         ex = buf[:, : blk.shape[0]]
         np.matmul(A, blk.T, out=ex)
         ex -= col
