@@ -20,6 +20,7 @@ import xarray as xr
 from lossympc.control.design import design_from_scenario
 from lossympc.models.lti import c2d_zoh, dlqr, dual_gain, spectral_radius
 from lossympc.scenarios import load_scenario, scenario_from_arrays
+from lossympc.sim import results as results_module
 from lossympc.sim.linear import simulate
 from lossympc.sim.results import (
     EPISODES_FILE,
@@ -245,3 +246,85 @@ def test_string_variables_are_character_arrays_read_back_as_strings(coupled, tmp
         np.testing.assert_array_equal(back[name].values, ds[name].values, err_msg=name)
     same = xr.load_dataset(tmp_path / EPISODES_FILE, engine="h5netcdf")  # any xarray reader
     np.testing.assert_array_equal(same["u_source"].values.astype(str), ds["u_source"].values)
+
+
+def _raw_layout(path: Path) -> dict:
+    """Every variable's dimensions, dtype, shape and attributes, and the global attributes,
+    as h5netcdf reads them (it hides the HDF5 bookkeeping: ``_NCProperties``, the writer's
+    name and version, dimension ids and scales)."""
+    import h5netcdf
+
+    def text(v):  # a text attribute: NC_CHAR (netCDF-C; h5netcdf gives bytes for one
+        # character) or NC_STRING (h5netcdf's writer), the same text in netCDF's model
+        v = v.decode() if isinstance(v, bytes) else v
+        return v.tolist() if hasattr(v, "tolist") else v
+
+    with h5netcdf.File(path, "r") as f:
+        out = {"": repr({k: text(v) for k, v in f.attrs.items()}),
+               "dims": {k: len(v) for k, v in f.dimensions.items()}}  # fmt: skip
+        for name, var in f.variables.items():
+            attrs = {k: text(v) for k, v in var.attrs.items()}
+            out[name] = (var.dimensions, str(var.dtype), var.shape, repr(attrs))
+    return out
+
+
+@pytest.mark.skipif(not results_module._netcdf4_available(), reason="netCDF4 not installed")
+def test_netcdf4_and_h5netcdf_writers_give_the_same_file(coupled, tmp_path):
+    """episodes.nc is written with netCDF4 (netCDF-C) where it is installed; the file holds
+    what h5netcdf's writer (the earlier one) writes: same variables, dimensions, dtypes and
+    attributes, the same dataset read back; a file of either writer loads."""
+    sc, design = coupled
+    ds, summary = simulate(sc, 4, 3, design=design)
+    new, old = tmp_path / "new", tmp_path / "old"
+    write_results(new, ds, summary)
+    old.mkdir()
+    results_module._to_netcdf(ds, old / EPISODES_FILE, engine="h5netcdf")
+    summary.to_parquet(old / SUMMARY_FILE)
+    import h5py
+
+    with h5py.File(new / EPISODES_FILE, "r") as f:  # the default writer is netCDF-C
+        assert b",netcdf=" in f.attrs["_NCProperties"]
+    with h5py.File(old / EPISODES_FILE, "r") as f:
+        assert b"h5netcdf=" in f.attrs["_NCProperties"]
+    assert _raw_layout(new / EPISODES_FILE) == _raw_layout(old / EPISODES_FILE)
+    got_new, _ = load_results(new)
+    got_old, _ = load_results(old)
+    xr.testing.assert_identical(got_new, got_old)
+    for name in ds.variables:
+        np.testing.assert_array_equal(got_new[name].values, ds[name].values, err_msg=name)
+    pd.testing.assert_frame_equal(summarize(got_new), summary)
+
+
+def test_writes_from_several_threads(coupled, tmp_path):
+    """netCDF-C is not thread-safe: concurrent writes go through one process-wide lock
+    (xarray's netCDF-C/HDF5 lock) and every file comes out whole."""
+    import threading
+
+    sc, design = coupled
+    ds, summary = simulate(sc, 2, 0, design=design)
+    errors: list[BaseException] = []
+
+    def write(i: int) -> None:
+        try:
+            for j in range(3):
+                write_results(tmp_path / f"t{i}-{j}", ds, summary)
+        except BaseException as exc:  # noqa: BLE001 (reported below)
+            errors.append(exc)
+
+    threads = [threading.Thread(target=write, args=(i,)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    for i in range(3):
+        for j in range(3):
+            back, _ = load_results(tmp_path / f"t{i}-{j}")
+            np.testing.assert_array_equal(back["x"].values, ds["x"].values)
+
+
+def test_unknown_writer_engine_is_refused(coupled, tmp_path):
+    sc, design = coupled
+    ds, _ = simulate(sc, 1, 0, design=design)
+    with pytest.raises(ValueError, match="engine 'scipy'"):
+        results_module._to_netcdf(ds, tmp_path / "x.nc", engine="scipy")

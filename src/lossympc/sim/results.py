@@ -1,4 +1,4 @@
-"""Simulation results: ``DIR/episodes.nc`` (xarray, NetCDF4 via h5netcdf) and
+"""Simulation results: ``DIR/episodes.nc`` (xarray, NetCDF4: written with netCDF4 where installed, else h5netcdf; read with h5netcdf) and
 ``DIR/summary.parquet`` (one row per episode); the layout is documented in docs/results.md.
 
 ``episodes.nc`` has dimensions ``episode``, ``k`` (steps ``0..steps-1``), ``state``,
@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -646,7 +647,8 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
         try:
             _to_netcdf(ds, t_nc)
         except ImportError as exc:
-            raise ResultsError(f"cannot write {nc}: {exc} (h5netcdf needs h5py)") from None
+            raise ResultsError(f"cannot write {nc}: {exc} (install netCDF4, or h5netcdf and "
+                               "h5py)") from None
         t_pq = _tmp(folder, SUMMARY_FILE)
         tmps.append(t_pq)
         _write_summary(summary, t_pq)
@@ -706,21 +708,55 @@ def _char_encoded(ds: Any) -> Any:
     return out
 
 
-def _to_netcdf(ds: Any, path: Path) -> None:
-    """``ds.to_netcdf(path, engine="h5netcdf")`` (string variables as character arrays,
-    :func:`_char_encoded`) with a lock of this process: xarray's own call asks dask which
-    scheduler runs (importing ``distributed``, ~0.1-0.2 s) to pick a lock, and needs a live
-    scheduler when a distributed client is the default (see :func:`_no_distributed_lock`);
-    these arrays are NumPy, written here, in this thread."""
-    import threading
-
-    from xarray.backends import H5NetCDFStore
-
-    store = H5NetCDFStore.open(str(path), mode="w", lock=threading.Lock())
+def _netcdf4_available() -> bool:
     try:
-        _char_encoded(ds).dump_to_store(store)
-    finally:
-        store.close()
+        import netCDF4  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+#: Held for the whole of a netCDF-C write (open, variables, data, close): the library is not
+#: thread-safe, and xarray's store takes its lock around the data writes only (threads
+#: writing results at once crashed in the variables' creation).
+_NETCDFC_WRITE = threading.Lock()
+
+
+def _to_netcdf(ds: Any, path: Path, engine: str | None = None) -> None:
+    """Write ``ds`` as a NetCDF4 file (string variables as character arrays,
+    :func:`_char_encoded`) through xarray's store for ``engine``: ``"netcdf4"`` (netCDF-C,
+    the default where the ``netCDF4`` package is installed: ~0.1 s for 10,000 thesis-ch2
+    episodes where h5netcdf's per-variable bookkeeping took ~0.3-0.4 s) or ``"h5netcdf"``;
+    xarray encodes the same content for both (read back identical; netCDF-C stores text
+    attributes as NC_CHAR where h5netcdf stores NC_STRING), read with h5netcdf either way.
+
+    The locks are this process's: xarray's own call asks dask which scheduler runs
+    (importing ``distributed``, ~0.1-0.2 s) to pick a lock, and needs a live scheduler when
+    a distributed client is the default (see :func:`_no_distributed_lock`); these arrays
+    are NumPy, written here, in this thread. netCDF-C writes are serialized in this process
+    by :data:`_NETCDFC_WRITE`."""
+    if engine is None:
+        engine = "netcdf4" if _netcdf4_available() else "h5netcdf"
+    if engine == "netcdf4":
+        from xarray.backends import NetCDF4DataStore
+
+        with _NETCDFC_WRITE:
+            store = NetCDF4DataStore.open(str(path), mode="w", format="NETCDF4",
+                                          lock=threading.Lock())  # fmt: skip
+            try:
+                _char_encoded(ds).dump_to_store(store)
+            finally:
+                store.close()
+    elif engine == "h5netcdf":
+        from xarray.backends import H5NetCDFStore
+
+        store = H5NetCDFStore.open(str(path), mode="w", lock=threading.Lock())
+        try:
+            _char_encoded(ds).dump_to_store(store)
+        finally:
+            store.close()
+    else:
+        raise ValueError(f"engine {engine!r}: use 'netcdf4' or 'h5netcdf'")
 
 
 def _no_distributed_lock() -> Any:
