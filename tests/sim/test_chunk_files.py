@@ -25,8 +25,9 @@ def _chunk(start: int, stop: int, status: str = "solved") -> tuple[dict, pd.Data
     arrays = {
         "x": rng.normal(size=(e, 6, 3)),
         "feasible": rng.random((e, 6)) < 0.5,
+        # run_many's string arrays are transposed views (Fortran order)
         "u_source": np.array(["new", "buffer", "terminal", "zero", "none", "new"] * e,
-                             dtype="<U8").reshape(e, 6),
+                             dtype="<U8").reshape(6, e).T,
         "status": np.full((e, 6), status),
         "episode": np.arange(start, stop, dtype=np.int64),
     }  # fmt: skip
@@ -100,3 +101,11 @@ def test_ascii_casts():
     with pytest.raises(ValueError, match="non-ASCII"):
         _ascii_str(np.array([b"\xe9t\xe9"], dtype="S3"))
     assert _ascii_str(np.zeros((0, 2), dtype="S4")).shape == (0, 2)
+    f = np.array([["a", "bb", "ccc"], ["dddd", "", "e"]], dtype="<U4").T  # Fortran order
+    raw = _ascii_bytes(f)
+    assert raw is not None and raw.tolist() == [[s.encode() for s in r] for r in f.tolist()]
+    back = _ascii_str(raw)
+    assert back.dtype == f.dtype and back.tolist() == f.tolist()
+    assert _ascii_bytes(np.array([["a", "é"], ["b", "c"]]).T) is None
+    strided = np.array([["new", "x", "buffer"]] * 3)[:, ::2]  # neither order: copied
+    assert _ascii_str(_ascii_bytes(strided)).tolist() == strided.tolist()

@@ -1,4 +1,5 @@
-"""Simulation results: ``DIR/episodes.nc`` (xarray, NetCDF4: written with netCDF4 where installed, else h5netcdf; read with h5netcdf) and
+"""Simulation results: ``DIR/episodes.nc`` (xarray, NetCDF4: written with netCDF4 where it
+is installed, else h5netcdf; read with h5netcdf) and
 ``DIR/summary.parquet`` (one row per episode); the layout is documented in docs/results.md.
 
 ``episodes.nc`` has dimensions ``episode``, ``k`` (steps ``0..steps-1``), ``state``,
@@ -666,6 +667,9 @@ def _ascii_bytes(values: np.ndarray) -> np.ndarray | None:
     n = values.dtype.itemsize // 4
     if n == 0 or values.size == 0:
         return None
+    if values.ndim > 1 and values.flags.f_contiguous and not values.flags.c_contiguous:
+        out = _ascii_bytes(values.T)  # run_many's strings are (steps, episodes) transposed:
+        return None if out is None else out.T  # cast them so, without a 4-byte copy first
     codes = np.ascontiguousarray(values).view(np.uint32)
     if int(codes.max()) >= 128:
         return None
@@ -679,6 +683,8 @@ def _ascii_str(raw: np.ndarray) -> np.ndarray:
     n = raw.dtype.itemsize
     if n == 0 or raw.size == 0:
         return raw.astype(str)
+    if raw.ndim > 1 and raw.flags.f_contiguous and not raw.flags.c_contiguous:
+        return _ascii_str(raw.T).T  # the layout it was stored in (Fortran order)
     codes = np.ascontiguousarray(raw).view(np.uint8)
     if int(codes.max()) >= 128:
         raise ValueError("a byte string holds a non-ASCII byte")
