@@ -1,4 +1,5 @@
-"""Simulation results: ``DIR/episodes.nc`` (xarray, NetCDF4 via h5netcdf) and
+"""Simulation results: ``DIR/episodes.nc`` (xarray, NetCDF4: written with netCDF4 where it
+is installed, else h5netcdf; read with h5netcdf) and
 ``DIR/summary.parquet`` (one row per episode); the layout is documented in docs/results.md.
 
 ``episodes.nc`` has dimensions ``episode``, ``k`` (steps ``0..steps-1``), ``state``,
@@ -40,6 +41,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -453,12 +455,36 @@ def _dataset_parts(
     return data, coords, attrs
 
 
+#: Products ``facets x dimension x points`` per block of :func:`_outside`: a block's
+#: ``(facets, points)`` values stay in cache, and its product is small enough that OpenBLAS
+#: runs it in the calling thread (from 2**18 it wakes its threads, which cost ~10x on a
+#: loaded machine, once per block).
+_BLOCK = 2**17
+
+
 def _outside(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray], tol: float) -> np.ndarray:
-    """``(..., d)`` points -> bool ``(...)``: outside ``{z : A z <= b + tol}``."""
+    """``(..., d)`` points -> bool ``(...)``: outside ``{z : A z <= b + tol}``, i.e. some row
+    has ``A_i z - b_i > tol`` (a NaN row counts as inside, as in ``np.any(A z - b > tol)``).
+
+    Computed in blocks of points as ``A @ Z.T - b[:, None]`` and the NaN-ignoring maximum
+    over the rows, without the ``(points, facets)`` temporary of ``points @ A.T`` (27 MB for
+    51,000 points of a 66-facet set)."""
     A, b = hrep
-    ex = points @ A.T
-    ex -= b  # in place: the same values as ``points @ A.T - b``, one temporary less
-    return np.any(ex > tol, axis=-1)
+    d = points.shape[-1]
+    flat = points.reshape(-1, d)
+    out = np.zeros(flat.shape[0], dtype=bool)
+    if A.shape[0] == 0 or flat.shape[0] == 0:
+        return out.reshape(points.shape[:-1])
+    step = max(1, _BLOCK // (A.shape[0] * max(d, 1)))
+    col = np.asarray(b, dtype=float)[:, None]
+    buf = np.empty((A.shape[0], min(step, flat.shape[0])))
+    for s in range(0, flat.shape[0], step):
+        blk = flat[s:s + step]
+        ex = buf[:, : blk.shape[0]]
+        np.matmul(A, blk.T, out=ex)
+        ex -= col
+        np.greater(np.fmax.reduce(ex, axis=0), tol, out=out[s:s + blk.shape[0]])
+    return out.reshape(points.shape[:-1])
 
 
 def _excess(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -622,7 +648,8 @@ def write_results(out_dir: str | os.PathLike, ds: Any, summary: Any) -> tuple[Pa
         try:
             _to_netcdf(ds, t_nc)
         except ImportError as exc:
-            raise ResultsError(f"cannot write {nc}: {exc} (h5netcdf needs h5py)") from None
+            raise ResultsError(f"cannot write {nc}: {exc} (install netCDF4, or h5netcdf and "
+                               "h5py)") from None
         t_pq = _tmp(folder, SUMMARY_FILE)
         tmps.append(t_pq)
         _write_summary(summary, t_pq)
@@ -640,10 +667,28 @@ def _ascii_bytes(values: np.ndarray) -> np.ndarray | None:
     n = values.dtype.itemsize // 4
     if n == 0 or values.size == 0:
         return None
+    if values.ndim > 1 and values.flags.f_contiguous and not values.flags.c_contiguous:
+        out = _ascii_bytes(values.T)  # run_many's strings are (steps, episodes) transposed:
+        return None if out is None else out.T  # cast them so, without a 4-byte copy first
     codes = np.ascontiguousarray(values).view(np.uint32)
     if int(codes.max()) >= 128:
         return None
     return codes.astype(np.uint8).view(f"S{n}").reshape(values.shape)
+
+
+def _ascii_str(raw: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`_ascii_bytes`: ASCII bytes (``S{n}``) as unicode (``<U{n}``),
+    a cast of the bytes (``raw.astype(str)`` decodes each string: ~5 ms per 50,000). Raises
+    ValueError on a byte >= 128 (not what :func:`_ascii_bytes` writes)."""
+    n = raw.dtype.itemsize
+    if n == 0 or raw.size == 0:
+        return raw.astype(str)
+    if raw.ndim > 1 and raw.flags.f_contiguous and not raw.flags.c_contiguous:
+        return _ascii_str(raw.T).T  # the layout it was stored in (Fortran order)
+    codes = np.ascontiguousarray(raw).view(np.uint8)
+    if int(codes.max()) >= 128:
+        raise ValueError("a byte string holds a non-ASCII byte")
+    return codes.astype(np.uint32).view(f"<U{n}").reshape(raw.shape)
 
 
 #: Encoding keys of a string variable read from a file (dropped before it is written again).
@@ -669,21 +714,55 @@ def _char_encoded(ds: Any) -> Any:
     return out
 
 
-def _to_netcdf(ds: Any, path: Path) -> None:
-    """``ds.to_netcdf(path, engine="h5netcdf")`` (string variables as character arrays,
-    :func:`_char_encoded`) with a lock of this process: xarray's own call asks dask which
-    scheduler runs (importing ``distributed``, ~0.1-0.2 s) to pick a lock, and needs a live
-    scheduler when a distributed client is the default (see :func:`_no_distributed_lock`);
-    these arrays are NumPy, written here, in this thread."""
-    import threading
-
-    from xarray.backends import H5NetCDFStore
-
-    store = H5NetCDFStore.open(str(path), mode="w", lock=threading.Lock())
+def _netcdf4_available() -> bool:
     try:
-        _char_encoded(ds).dump_to_store(store)
-    finally:
-        store.close()
+        import netCDF4  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+#: Held for the whole of a netCDF-C write (open, variables, data, close): the library is not
+#: thread-safe, and xarray's store takes its lock around the data writes only (threads
+#: writing results at once crashed in the variables' creation).
+_NETCDFC_WRITE = threading.Lock()
+
+
+def _to_netcdf(ds: Any, path: Path, engine: str | None = None) -> None:
+    """Write ``ds`` as a NetCDF4 file (string variables as character arrays,
+    :func:`_char_encoded`) through xarray's store for ``engine``: ``"netcdf4"`` (netCDF-C,
+    the default where the ``netCDF4`` package is installed: ~0.1 s for 10,000 thesis-ch2
+    episodes where h5netcdf's per-variable bookkeeping took ~0.3-0.4 s) or ``"h5netcdf"``;
+    xarray encodes the same content for both (read back identical; netCDF-C stores text
+    attributes as NC_CHAR where h5netcdf stores NC_STRING), read with h5netcdf either way.
+
+    The locks are this process's: xarray's own call asks dask which scheduler runs
+    (importing ``distributed``, ~0.1-0.2 s) to pick a lock, and needs a live scheduler when
+    a distributed client is the default (see :func:`_no_distributed_lock`); these arrays
+    are NumPy, written here, in this thread. netCDF-C writes are serialized in this process
+    by :data:`_NETCDFC_WRITE`."""
+    if engine is None:
+        engine = "netcdf4" if _netcdf4_available() else "h5netcdf"
+    if engine == "netcdf4":
+        from xarray.backends import NetCDF4DataStore
+
+        with _NETCDFC_WRITE:
+            store = NetCDF4DataStore.open(str(path), mode="w", format="NETCDF4",
+                                          lock=threading.Lock())  # fmt: skip
+            try:
+                _char_encoded(ds).dump_to_store(store)
+            finally:
+                store.close()
+    elif engine == "h5netcdf":
+        from xarray.backends import H5NetCDFStore
+
+        store = H5NetCDFStore.open(str(path), mode="w", lock=threading.Lock())
+        try:
+            _char_encoded(ds).dump_to_store(store)
+        finally:
+            store.close()
+    else:
+        raise ValueError(f"engine {engine!r}: use 'netcdf4' or 'h5netcdf'")
 
 
 def _no_distributed_lock() -> Any:
