@@ -14,10 +14,12 @@ same process, with the 1-minute load average beside it (the machine is shared).
    first with an empty design cache (the design is computed and stored), then again (the
    design comes from the cache). The limit is taken from that run's own ``step_time``.
 3. ``workers``: the same campaign (fixed design, checkpointed) with ``workers=1`` and
-   ``workers=W`` (a private Dask LocalCluster); the episodes (``CampaignResult.seconds``:
-   after the cluster start, to the last chunk stored) and the whole ``run_campaign`` call
-   (cluster start and close, merge and files included); CPU seconds of this process and of
-   the worker processes; results checked identical.
+   ``workers=W`` (a pool of ``W`` processes forked from this one); the episodes
+   (``CampaignResult.seconds``: after the pool start, to the last chunk stored and
+   verified) and the whole ``run_campaign`` call (pool start and stop, merge and files
+   included); CPU seconds of this process and of the worker processes (``RUSAGE_CHILDREN``:
+   the pool's children are reaped before ``run_campaign`` returns); results checked
+   identical.
 4. ``phases``: seconds per phase of ``simulate --workers W`` (benchmarks/profile_simulate.py
    in a subprocess), empty design cache and cached.
 

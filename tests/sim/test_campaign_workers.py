@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import json
 import operator
+import os
 import time
 
 import numpy as np
@@ -78,16 +79,33 @@ def _tmp_files(out):
     return sorted(p.name for p in out.rglob("*") if p.name.endswith(".tmp"))
 
 
+def _note_pid(path, what):
+    with open(path, "a") as f:
+        f.write(f"{what} {os.getpid()}\n")
+
+
 def test_two_workers_store_their_chunks_and_match_one_worker(tmp_path, problem, design,
                                                              reference, monkeypatch):  # fmt: skip
-    stored_here = []
-    original = campaign._store_chunk
+    """The forked children (they inherit these patches) store every chunk and build their
+    runner once each, on their first chunk, for all their chunks."""
+    notes = tmp_path / "notes"
+    store, init = campaign._store_chunk, campaign._ChunkRunner.__init__
     monkeypatch.setattr(campaign, "_store_chunk",
-                        lambda *a, **k: stored_here.append(a[1]) or original(*a, **k))  # fmt: skip
+                        lambda *a, **k: _note_pid(notes, "stored") or store(*a, **k))
+    monkeypatch.setattr(campaign._ChunkRunner, "__init__",
+                        lambda self, *a: _note_pid(notes, "runner") or init(self, *a))
+    ticks = []
     out = tmp_path / "two"
-    res = run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
-    assert res.where == "on a LocalCluster of 2 workers" and res.chunks_run == 4
-    assert stored_here == []  # the workers wrote every chunk, this process none
+    res = run_campaign(problem, design, out, 10, 4, chunk=3, workers=2, on_chunk=ticks.append)
+    assert res.where == "on 2 forked worker processes" and res.chunks_run == 4
+    lines = [ln.split() for ln in notes.read_text().splitlines()]
+    stored = [int(pid) for what, pid in lines if what == "stored"]
+    built = [int(pid) for what, pid in lines if what == "runner"]
+    assert len(stored) == 4 and os.getpid() not in stored  # the children, not this process
+    assert sorted(built) == sorted(set(stored))  # one runner per child that ran chunks
+    assert sorted(t.chunk for t in ticks) == [0, 1, 2, 3]  # a tick per chunk, in this process
+    assert [t.episodes_done for t in ticks] == sorted(t.episodes_done for t in ticks)
+    assert ticks[-1].episodes_done == 10 and {t.stop - t.start for t in ticks} == {3, 1}
     assert_same(load_results(out), reference)
     assert sorted(p.name for p in out.iterdir()) == [MANIFEST_FILE, "episodes.nc",
                                                      "summary.parquet"]  # fmt: skip

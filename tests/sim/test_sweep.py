@@ -235,3 +235,35 @@ def test_sweep_folder_integrity(tmp_path, capsys):
         assert main(args) == 2
         err = capsys.readouterr().err
     assert f"held by PID {os.getpid()}" in err and "another lossympc sweep" in err
+
+
+def test_sweep_with_workers_forks_a_pool_per_point_and_matches_one_worker(tmp_path, capsys,
+                                                                          monkeypatch):  # fmt: skip
+    """``--workers 2``: each point's campaign runs on two forked processes (no LocalCluster
+    is started: it would fail here), with the same metrics as in this process."""
+    from lossympc.sim import campaign
+
+    def no_cluster(*a, **k):
+        raise AssertionError("a LocalCluster was started")
+
+    monkeypatch.setattr(campaign, "local_cluster", no_cluster)
+    where = []
+    run = campaign.run_campaign
+
+    def recording(*a, **k):
+        res = run(*a, **k)
+        where.append(res.where)
+        return res
+
+    monkeypatch.setattr("lossympc.sim.sweep.run_campaign", recording)
+    tables = {}
+    for w in ("1", "2"):
+        out = tmp_path / f"w{w}"
+        code = main(["sweep", "thesis-ch2", *_sets(*GAINS, "simulation.steps=20"), "--grid",
+                     "network.sensor.p=0.2,0.6", "--episodes", "12", "--chunk", "4",
+                     "--workers", w, "--no-plots", "--out", str(out)])  # fmt: skip
+        assert code == 0, capsys.readouterr().err
+        tables[w] = pd.read_parquet(out / SWEEP_FILE).drop(columns=["seconds"])
+    assert where == ["in this process"] * 2 + ["on 2 forked worker processes"] * 2
+    pd.testing.assert_frame_equal(tables["1"], tables["2"])
+    assert tables["2"]["sensor_drop_rate"].iloc[1] > tables["2"]["sensor_drop_rate"].iloc[0]

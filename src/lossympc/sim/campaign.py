@@ -1,4 +1,5 @@
-"""Monte Carlo campaigns: many episodes, in chunks, in-process or on Dask, resumable.
+"""Monte Carlo campaigns: many episodes, in chunks, in-process, on a local pool or on Dask,
+resumable.
 
 A campaign runs episodes ``0 .. N-1`` of one scenario and design with base seed ``s``.
 Episode ``i`` depends only on ``(s, i)`` (:func:`~lossympc.sim.linear.episode_rngs`), so
@@ -7,34 +8,44 @@ the results are the same whatever runs them, in whatever order, with however man
 Execution. Episodes are grouped into chunks of ``C`` consecutive episodes (chunk ``j``
 holds ``j*C .. min((j+1)*C, N) - 1``), one task per chunk. Where they run:
 
-- ``client``: an existing :class:`distributed.Client` (the sweep shares one);
+- ``client``: an existing :class:`distributed.Client` (a sweep on ``--scheduler`` shares
+  one);
 - ``scheduler="tcp://HOST:PORT"`` or ``"tls://HOST:PORT"`` (``tls``: CA, certificate and
   key files): an existing Dask cluster; other schemes are refused, and the connection and
   its handshake have a hard deadline (:data:`CONNECT_TIMEOUT`);
-- ``workers=W >= 2``: a private :class:`distributed.LocalCluster` (:func:`local_cluster`:
-  TLS with a per-run certificate, 127.0.0.1 only, no dashboard or HTTP server) of ``W``
-  single-threaded worker processes, closed on exit (context managers);
-- ``workers=1``: in this process, without Dask (no cluster start-up, no pickling; the
-  results are identical since each episode depends only on ``(seed, i)``);
+- ``workers=W >= 2``: a pool of ``W`` worker processes of this machine
+  (:class:`concurrent.futures.ProcessPoolExecutor`), forked from this process once the
+  design is built, stopped at the end (:class:`_LocalPool`). No socket at all: parent and
+  children talk over pipes, so nothing can connect to them (the project's rule that services
+  listen on loopback and authenticate their peers has nothing to apply to). Where the
+  platform cannot fork, the children are spawned and unpickle the payload (same results,
+  slower start);
+- ``workers=1``: in this process (no pool, no pickling; the results are identical since each
+  episode depends only on ``(seed, i)``);
 - neither: in this process below :data:`LARGE_CAMPAIGN` episodes or on a one-core machine,
-  else a LocalCluster with one worker per core.
+  else a local pool with one worker per core.
 
-The scenario and the design are built once, in the client (the design from the design
-cache when ``design_cache``, :mod:`lossympc.control.design_cache`), pickled once and
-scattered to every worker once (about 13 kB for thesis-ch2); each worker unpickles them
-and builds its :class:`~lossympc.sim.linear.EpisodeRunner` once, on its first chunk, and
-reuses it for every later chunk of the campaign (in this process: one runner for all
-chunks). Rebuilding the design on each worker instead would cost the gain search (10 s for
-thesis-ch2) or, with K/L fixed, still about 1.6 s per worker. A chunk's episodes are
-simulated into stacked arrays (:meth:`~lossympc.sim.linear.EpisodeRunner.run_many`) and
-its summary rows computed from them (:func:`~lossympc.sim.results.summary_from_arrays`).
-On a private LocalCluster (``workers=W``: same machine, same folders) the worker stores the
-chunk's files itself and returns only their record, and the client reads the files back and
-verifies them (:func:`_load_chunk`): no arrays over TLS, no file writing in the client while
-the workers run. On another cluster (``client``, ``scheduler``: workers maybe elsewhere) the
-worker returns both and the client writes them. A worker that dies is replaced by its
-nanny and the scheduler reruns its task elsewhere (``distributed.scheduler.allowed-failures``
-times, default 3).
+The scenario and the design are built once, in this process (the design from the design
+cache when ``design_cache``, :mod:`lossympc.control.design_cache`). Forked children inherit
+them, and the modules already imported (pandas and pyarrow are imported before the fork for
+that), with nothing pickled; each builds its :class:`~lossympc.sim.linear.EpisodeRunner`
+once, on its first chunk, and reuses it for every later chunk (a pool serves one campaign).
+On Dask (``client``, ``scheduler``) they are pickled once and scattered to every worker once
+(about 13 kB for thesis-ch2), and each worker builds its runner once per campaign. Rebuilding
+the design on each worker instead would cost the gain search (10 s for thesis-ch2) or, with
+K/L fixed, still about 1.6 s per worker. A chunk's episodes are simulated into stacked arrays
+(:meth:`~lossympc.sim.linear.EpisodeRunner.run_many`) and its summary rows computed from them
+(:func:`~lossympc.sim.results.summary_from_arrays`). A pool child (same machine, same folders)
+stores the chunk's files itself and returns only their record, and this process reads the
+files back and verifies them (:func:`_load_chunk`) as each chunk arrives (a tick of the
+progress bar and of ``on_chunk``). A Dask worker (maybe on another machine) returns the
+arrays and this process writes them. A pool child that dies (killed, out of memory) ends the
+campaign with a :class:`CampaignError` (the chunks stored so far are kept: ``--resume``
+continues); Ctrl-C (SIGINT to the whole process group) is ignored by the children and stops
+the pool in this process, its running chunks ended at once (half-written temporaries are
+deleted); a parent killed outright takes its children with it (Linux: ``PR_SET_PDEATHSIG``).
+On Dask a worker that dies is replaced by its nanny and the scheduler reruns its task
+elsewhere (``distributed.scheduler.allowed-failures`` times, default 3).
 
 Ownership. A campaign holds an exclusive lock on its folder for the whole run
 (:func:`~lossympc._lock.folder_lock`, lock file ``campaign.lock`` holding its PID): a second
@@ -89,6 +100,7 @@ import io
 import json
 import logging
 import math
+import multiprocessing
 import os
 import pickle
 import re
@@ -447,17 +459,180 @@ def _run_chunk(
     return _worker_runner(token, payload, threading.get_ident())(seed, start, stop)
 
 
-def _run_and_store_chunk(
-    token: str, payload: bytes, seed: int, j: int, start: int, stop: int, chunk_dir: str,
-    campaign_id: str,
-) -> dict[str, Any]:
-    """A Dask task of a private local cluster (same machine, same folders): chunk ``j``
-    (episodes ``start .. stop-1``) run and stored by the worker itself
-    (:func:`_store_chunk`); returns only the chunk's record. The client then reads the files
-    back and verifies them against it (:func:`_load_chunk`) instead of receiving the arrays
-    (~7 MB per 1000 thesis-ch2 episodes) over TLS and writing them itself."""
-    result = _run_chunk(token, payload, seed, start, stop)
+# --------------------------------------------------------------------------- the local pool
+
+#: How the children of a local pool start: ``"fork"`` where the platform has it (Linux,
+#: macOS: they inherit the imported modules and the built scenario and design, nothing is
+#: pickled or imported), else ``"spawn"`` (each child imports lossympc and unpickles them).
+_START_METHOD = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+#: In a pool child: its payload ``(scenario, design, controller factory)``, or its pickled
+#: bytes when spawned, and once its first chunk ran, its :class:`_ChunkRunner`.
+_child: dict[str, Any] = {}
+
+
+def _child_init(payload: Any, parent: int) -> None:
+    """Initializer of every pool child: ignore SIGINT (Ctrl-C reaches the whole process
+    group; the parent alone handles it and stops the pool), end with the parent (process
+    ``parent``; Linux: the kernel sends SIGTERM when it exits, even killed with SIGKILL, so
+    no orphan is left) and keep the campaign's payload. Forked, ``payload`` is the parent's
+    objects themselves (inherited, not pickled); spawned, their pickled bytes, unpickled on
+    the first chunk."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the parent died before that: nobody waits for us
+            os._exit(1)
+    _child.clear()
+    _child["payload"] = payload
+
+
+def _pool_chunk(
+    seed: int, j: int, start: int, stop: int, chunk_dir: str | None, campaign_id: str
+) -> Any:
+    """A pool task: chunk ``j`` (episodes ``start .. stop-1``). The child's runner is built on
+    its first chunk and reused for every later one (a pool serves one campaign). With
+    ``chunk_dir`` the child stores the chunk itself (:func:`_store_chunk`) and returns only
+    its record, which the parent verifies (:func:`_load_chunk`); without (no checkpoint) it
+    returns the arrays and summary rows."""
+    runner = _child.get("runner")
+    if runner is None:
+        payload = _child["payload"]
+        if isinstance(payload, bytes):
+            payload = pickle.loads(payload)
+        runner = _child["runner"] = _ChunkRunner(*payload)
+    result = runner(seed, start, stop)
+    if chunk_dir is None:
+        return result
     return _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
+
+
+def _parquet_warm_up() -> None:
+    """Import what writing and reading a chunk's summary needs (pandas, pyarrow's parquet:
+    ~0.3-0.5 s). This process needs them anyway to verify the chunks; done before the fork,
+    the children inherit them instead of each importing them on its first chunk."""
+    import pandas as pd
+
+    buf = io.BytesIO()
+    pd.DataFrame({"episode": [0]}).to_parquet(buf, engine="pyarrow", index=False)
+    pd.read_parquet(io.BytesIO(buf.getvalue()))
+
+
+class _LocalPool:
+    """``workers`` worker processes of this machine for one campaign
+    (:class:`concurrent.futures.ProcessPoolExecutor`), started by :meth:`start` once the
+    scenario and design are built, stopped by :meth:`close`.
+
+    Private by construction: the parent and its children talk over pipes only (no socket is
+    opened, none listens), so no other process can reach them; the project's rule for
+    services (loopback only, peers authenticated) has nothing to apply to.
+
+    Forked (:data:`_START_METHOD`): the children are forked all at once, in :meth:`start`,
+    from the calling thread, before the pool's own manager thread exists. The campaign calls
+    it after the design and before its progress bar (tqdm starts a monitor thread) and
+    before any closing thread (:func:`_close_in_background`), so no thread of lossympc holds
+    a lock at the fork; a thread the caller started itself is the caller's business (the
+    children touch no lock but the pool's own queues and the logging module's, which Python
+    re-initializes after a fork). The children are forked with SIGINT ignored (no window in
+    which Ctrl-C could reach one) and ignore it for good (:func:`_child_init`)."""
+
+    def __init__(self, workers: int, payload: tuple[Any, Any, Any]) -> None:
+        self.workers = workers
+        self.method = _START_METHOD
+        self._payload = payload if self.method == "fork" else pickle.dumps(payload)
+        self._executor: Any = None
+        self._processes: list[Any] = []
+
+    @property
+    def where(self) -> str:
+        how = "forked" if self.method == "fork" else "spawned"
+        return f"on {self.workers} {how} worker process{'es' if self.workers > 1 else ''}"
+
+    def start(self) -> None:
+        """Start the children (forked now, in this thread; spawned ones import meanwhile)."""
+        from concurrent.futures import ProcessPoolExecutor
+
+        if self.method == "fork":
+            _parquet_warm_up()  # imported once here, not once per child
+        self._executor = ProcessPoolExecutor(
+            self.workers, mp_context=multiprocessing.get_context(self.method),
+            initializer=_child_init, initargs=(self._payload, os.getpid()),
+        )  # fmt: skip
+        with _sigint_ignored():  # the first task starts every child (fork: all of them now)
+            self._executor.submit(int)
+        self._processes = list(getattr(self._executor, "_processes", {}).values())
+
+    def submit(self, *args: Any) -> Any:
+        """Submit :func:`_pool_chunk` ``(*args)``; its future."""
+        return self._executor.submit(_pool_chunk, *args)
+
+    def close(self, error: bool = False) -> None:
+        """Stop the pool and reap its children. After an ``error`` (Ctrl-C, a failed chunk)
+        no further chunk starts and the running ones are ended at once (SIGTERM): their
+        half-written temporaries are deleted by the campaign (:func:`_remove_temporaries`)."""
+        if self._executor is None:
+            return
+        executor, self._executor = self._executor, None
+        if error:
+            for p in self._processes:
+                with contextlib.suppress(Exception):
+                    p.terminate()
+        executor.shutdown(wait=True, cancel_futures=True)
+        for p in self._processes:  # reaped (their CPU time counts in RUSAGE_CHILDREN)
+            with contextlib.suppress(Exception):
+                p.join(10)
+
+    @contextlib.contextmanager
+    def running(self) -> Iterator[_LocalPool]:
+        """:meth:`start`, then :meth:`close` on exit (``error=True`` on an exception)."""
+        self.start()
+        try:
+            yield self
+        except BaseException:
+            self.close(error=True)
+            raise
+        self.close()
+
+
+def _run_on_pool(
+    pool: _LocalPool,
+    seed: int,
+    todo: Sequence[tuple[int, int, int]],
+    accept: Callable[[int, int, int, Any], None],
+    tick: Callable[[int, int, int], None],
+    chunk_dir: Path | None,
+    campaign_id: str,
+) -> None:
+    """Run the chunks ``todo`` on ``pool``; each returned record (or result, without
+    ``chunk_dir``) goes to ``accept``, then ``tick``. A child that dies is a
+    :class:`CampaignError` (the chunks stored so far stay: ``--resume`` continues)."""
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    where = None if chunk_dir is None else str(chunk_dir)
+    futures = {pool.submit(seed, j, start, stop, where, campaign_id): (j, start, stop)
+               for j, start, stop in todo}  # fmt: skip
+    for fut in as_completed(futures):
+        j, start, stop = futures[fut]
+        try:
+            result = fut.result()
+        except BrokenProcessPool:
+            codes = sorted({p.exitcode for p in pool._processes if p.exitcode})
+            if any(c != -signal.SIGTERM for c in codes):  # not the ones the pool ended since
+                codes = [c for c in codes if c != -signal.SIGTERM]
+            how = ", ".join(f"killed by signal {-c}" if c < 0 else f"exit status {c}"
+                            for c in codes)  # fmt: skip
+            how = f" ({how})" if how else ""
+            kept = ("the chunks finished so far are kept; rerun with --resume to continue"
+                    if chunk_dir is not None else "rerun the campaign")  # fmt: skip
+            raise CampaignError(
+                f"a worker process died{how} while running chunk {j} (episodes "
+                f"{start}..{stop - 1}) or another; {kept}"
+            ) from None
+        accept(j, start, stop, result)
+        tick(j, start, stop)
 
 
 # --------------------------------------------------------------------------- results
@@ -917,7 +1092,7 @@ def run_campaign(
     episodes, seed, chunk : int, optional
         Number of episodes, base seed, episodes per chunk.
     workers : int, optional
-        Processes of a private local cluster (1: in this process).
+        Worker processes of a local pool forked from this one (1: in this process).
     scheduler : str, optional
         ``tcp://`` or ``tls://`` address of a running Dask scheduler.
     client : distributed.Client, optional
@@ -1109,8 +1284,12 @@ def _run_campaign(
     with contextlib.ExitStack() as stack:
         if checkpoint and plan == "local":  # runs once the cluster is closed (LIFO)
             stack.callback(_remove_temporaries, chunk_dir)
-        # the cluster starts (and its workers import) while the design runs here
-        dask_client, where = _open(stack, plan, workers, scheduler, client, tls)
+        # a cluster starts (and its workers import) while the design runs here; a local
+        # pool is forked once the design is built (its children inherit it)
+        if plan == "local":
+            dask_client, where = None, ""
+        else:
+            dask_client, where = _open(stack, plan, workers, scheduler, client, tls)
         try:
             design_source, design_seconds = "given", 0.0
             if design is None and design_cache:
@@ -1148,30 +1327,40 @@ def _run_campaign(
                 _store_chunk(chunk_dir, j, start, stop, result, campaign_id)
             done[j] = result  # merged from memory: the arrays just written, not re-read
 
+        pool = None
+        if plan == "local":  # forked before the progress bar: no thread of ours at the fork
+            size = min(workers if workers is not None else _cpus(), len(todo))
+            pool = _LocalPool(size, (scenario, design, controller_factory))
+            stack.enter_context(pool.running())
+            where = pool.where
         bar = _progress(progress, episodes, sum(b - a for i, a, b in ranges if i in done))
         t0 = time.perf_counter()
         try:
-            if dask_client is None:
+            if pool is not None:
+                # the children store their chunks themselves; this process reads and
+                # verifies them (without checkpoints they return the arrays)
+                def accept(j: int, start: int, stop: int, got: Any) -> None:
+                    if checkpoint:
+                        assert chunk_dir is not None
+                        done[j] = _load_chunk(chunk_dir, j, start, stop, campaign_id, got)
+                    else:
+                        done[j] = got
+
+                def tick(j: int, start: int, stop: int) -> None:
+                    _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
+
+                _run_on_pool(pool, seed, todo, accept, tick, chunk_dir if checkpoint else None,
+                             campaign_id)  # fmt: skip
+                pool.close()  # the children exit (and are reaped) before the merge
+            elif dask_client is None:
                 run_chunk = _ChunkRunner(scenario, design, controller_factory)
                 for j, start, stop in todo:
                     store(j, start, stop, run_chunk(seed, start, stop))
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
             else:
                 blob = pickle.dumps((scenario, design, controller_factory))
-                # a private local cluster shares this machine's folders: its workers store
-                # their chunks themselves, and this process reads and verifies them
-                stored_by_workers = None
-                if checkpoint and plan == "local":
-                    assert chunk_dir is not None
-                    folder_ = chunk_dir
-
-                    def accept(j: int, start: int, stop: int, record: Any) -> None:
-                        done[j] = _load_chunk(folder_, j, start, stop, campaign_id, record)
-
-                    stored_by_workers = (str(chunk_dir), campaign_id, accept)
                 _run_on_dask(
-                    dask_client, blob, seed, todo, store, bar, on_chunk, done, ranges, episodes,
-                    stored_by_workers,
+                    dask_client, blob, seed, todo, store, bar, on_chunk, done, ranges, episodes
                 )
         finally:
             if bar is not None:
@@ -1396,11 +1585,9 @@ def _run_on_dask(
     done: dict,
     ranges: Sequence[tuple[int, int, int]],
     episodes: int,
-    stored_by_workers: tuple[str, str, Callable[[int, int, int, Any], None]] | None = None,
 ) -> None:
-    """Run the chunks ``todo`` on ``client``; each result goes to ``store``. With
-    ``stored_by_workers = (chunk folder, campaign id, accept)`` the workers store their chunks
-    themselves and return the record, which goes to ``accept`` instead."""
+    """Run the chunks ``todo`` on ``client`` (its workers maybe on other machines: they
+    return the arrays, and each result goes to ``store`` here)."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
@@ -1411,13 +1598,7 @@ def _run_on_dask(
     futures = {}
     for j, start, stop in todo:
         key = f"lossympc-chunk-{j:06d}-{token}"
-        if stored_by_workers is None:
-            fut = client.submit(_run_chunk, token, payload, seed, start, stop, key=key,
-                                pure=False)  # fmt: skip
-        else:
-            fut = client.submit(_run_and_store_chunk, token, payload, seed, j, start, stop,
-                                stored_by_workers[0], stored_by_workers[1], key=key,
-                                pure=False)  # fmt: skip
+        fut = client.submit(_run_chunk, token, payload, seed, start, stop, key=key, pure=False)
         futures[fut] = (j, start, stop)
     try:
         for fut in as_completed(list(futures), loop=client.loop):
@@ -1429,10 +1610,7 @@ def _run_on_dask(
                     f"chunk {j} (episodes {start}..{stop - 1}): its workers died too often "
                     f"({exc}); finished chunks are saved, rerun with --resume"
                 ) from None
-            if stored_by_workers is None:
-                store(j, start, stop, result)
-            else:
-                stored_by_workers[2](j, start, stop, result)
+            store(j, start, stop, result)
             fut.release()
             _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
     finally:

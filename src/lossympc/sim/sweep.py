@@ -32,8 +32,14 @@ invalid is a user error: every point's scenario is validated before anything run
 Designs are cached within a sweep: two points share a design when everything the design
 reads is equal (the scenario without ``simulation.steps``, ``seed``, ``disturbance``,
 ``noise`` and with each channel table replaced by its model name and design ``(tau, T)``), e.g. the
-points of a sweep over a drop probability share the design. All points run on one Dask
-client (one LocalCluster for the whole sweep).
+points of a sweep over a drop probability share the design.
+
+Where the points run: with ``--scheduler`` on one Dask client for the whole sweep; on this
+machine (``--workers W >= 2``, or by default from 1000 episodes in all on a machine with
+several cores) each point's campaign runs on its own pool of ``W`` worker processes forked
+once that point's design is built (:mod:`lossympc.sim.campaign`: forking costs milliseconds,
+and the children inherit the point's design instead of receiving it pickled); quadrotor
+sweeps, whose flights run on Dask only, keep one private LocalCluster for the whole sweep.
 """
 
 from __future__ import annotations
@@ -67,6 +73,7 @@ from lossympc.sim.campaign import (
     MANIFEST_FILE,
     CampaignError,
     Problem,
+    _cpus,
     _normal,
     _open,
     _plan,
@@ -418,15 +425,33 @@ def _one_line(exc: BaseException) -> str:
     return "; ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
+def _point_workers(workers: int | None, scheduler: str | None, episodes: int) -> int:
+    """Worker processes of each point's campaign when the sweep runs on this machine,
+    planned as a campaign of ``episodes`` (all points') episodes would be: 1 (in this
+    process) or the local pool's size."""
+    if _plan(workers, scheduler, None, episodes) != "local":
+        return 1
+    return workers if workers is not None else _cpus()
+
+
 @contextlib.contextmanager
 def _client(
-    workers: int | None, scheduler: str | None, episodes: int, tls: Mapping[str, str] | None
+    workers: int | None,
+    scheduler: str | None,
+    episodes: int,
+    tls: Mapping[str, str] | None,
+    local_dask: bool = False,
 ) -> Iterator[Any]:
-    """One Dask client for the whole sweep (None: run in this process), planned and opened
-    as a campaign of ``episodes`` episodes would be."""
+    """The sweep's Dask client: connected to ``scheduler`` for the whole sweep; on this
+    machine None (each point's campaign forks its own pool: :func:`_point_workers`), except
+    with ``local_dask`` (quadrotor flights, which run on Dask only): one LocalCluster for the
+    whole sweep, planned as a campaign of ``episodes`` episodes would be."""
+    plan = _plan(workers, scheduler, None, episodes)
+    if plan == "local" and not local_dask:
+        yield None
+        return
     with contextlib.ExitStack() as stack:
-        client, _ = _open(stack, _plan(workers, scheduler, None, episodes), workers, scheduler,
-                          None, tls)  # fmt: skip
+        client, _ = _open(stack, plan, workers, scheduler, None, tls)
         yield client
 
 
@@ -585,7 +610,8 @@ def _run_sweep(
     designs: dict[str, tuple[Any, str | None]] = {}
     rows = []
     # connect (or start the cluster) before writing anything: a failure leaves no trace
-    with _client(workers, scheduler, episodes * len(points), tls) as client:
+    local_workers = _point_workers(workers, scheduler, episodes * len(points))
+    with _client(workers, scheduler, episodes * len(points), tls, local_dask=quad) as client:
         if not resume and old is not None:  # a finished earlier sweep here: replace it
             _clear_previous(folder)
         write_json_atomic(mpath, manifest)
@@ -620,7 +646,7 @@ def _run_sweep(
                 continue
             result = run_campaign(
                 problem, design, pdir, episodes, seed, chunk=chunk, client=client,
-                workers=1 if client is None else None,
+                workers=local_workers if client is None else None,
                 resume=resume and (pdir / MANIFEST_FILE).is_file(), progress=progress,
                 check_x0=False, log=log,
             )

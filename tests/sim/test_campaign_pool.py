@@ -1,0 +1,320 @@
+"""``workers=W >= 2``: a pool of processes forked from this one (pipes only, no sockets),
+children that ignore SIGINT and die with the parent, a dead child reported in one line and
+resumable, Ctrl-C that stops everything, the spawn fallback with the same results.
+
+The plant is not the thesis' one: coupled, open-loop unstable, 4 states, 2 inputs, 2 outputs
+(the CLI tests use thesis-ch2 with fixed gains: the CLI loads scenarios by name).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import psutil
+import pytest
+
+from lossympc.cli import main
+from lossympc.control.design import design_from_scenario
+from lossympc.models.lti import c2d_zoh, dlqr, dual_gain
+from lossympc.scenarios.build import scenario_from_arrays
+from lossympc.sim import campaign
+from lossympc.sim.campaign import (
+    CHUNKS_DIR,
+    LOCK_FILE,
+    MANIFEST_FILE,
+    CampaignError,
+    Problem,
+    run_campaign,
+)
+from lossympc.sim.results import load_results
+
+TIMING = ("solve_time", "step_time")
+ROOT = Path(__file__).resolve().parents[2]
+GAINS = ("design.K=[[-5.0384, -5.1384]]", "design.L=[[-0.1134], [-0.0943]]")
+SETS = ("--set", GAINS[0], "--set", GAINS[1], "--set", "simulation.steps=150")
+LINUX = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+
+@pytest.fixture(scope="module")
+def problem():
+    Ac = np.array([[0, 1, 0, 0], [0.5, -0.2, 0.3, 0], [0, 0, 0, 1], [0.2, 0, -1.0, -0.1]])
+    Bc = np.array([[0, 0], [1, 0], [0, 0], [0.3, 1]])
+    A, B = c2d_zoh(Ac, Bc, 0.1)
+    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+    Q, R = np.eye(4), 0.1 * np.eye(2)
+    w, v = 1e-3 * np.ones(4), 1e-3 * np.ones(2)
+    link = {"model": "bounded", "tau": 1, "T": 1}
+    sc = scenario_from_arrays(
+        A, B, C, scheme="dropout-output-feedback", W=(-w, w), V=(-v, v),
+        X=(-3 * np.ones(4), 3 * np.ones(4)), U=(-5 * np.ones(2), 5 * np.ones(2)), Q=Q, R=R,
+        N=8, K=dlqr(A, B, Q, R)[0], L=dual_gain(A, C, np.eye(4), np.eye(2)),
+        sensor=link, actuator=link, x0=[0.3, 0, -0.2, 0], steps=25, disturbance="worst",
+    )  # fmt: skip
+    return Problem.from_scenario(sc)
+
+
+@pytest.fixture(scope="module")
+def design(problem):
+    return design_from_scenario(problem.scenario)
+
+
+@pytest.fixture(scope="module")
+def reference(problem, design, tmp_path_factory):
+    out = tmp_path_factory.mktemp("one") / "r"
+    run_campaign(problem, design, out, 10, 4, chunk=3, workers=1)
+    return load_results(out)
+
+
+def assert_same(a, b) -> None:
+    (ds_a, s_a), (ds_b, s_b) = a, b
+    assert sorted(ds_a.data_vars) == sorted(ds_b.data_vars)
+    for name in ds_a.data_vars:
+        if name not in TIMING:
+            np.testing.assert_array_equal(ds_a[name].values, ds_b[name].values, err_msg=name)
+    pd.testing.assert_frame_equal(s_a, s_b)
+
+
+def _children(pid: int | None = None) -> set[int]:
+    out = set()
+    for p in psutil.Process(pid).children(recursive=True):
+        try:
+            if p.status() != psutil.STATUS_ZOMBIE and "resource_tracker" not in " ".join(
+                p.cmdline()
+            ):
+                out.add(p.pid)
+        except psutil.Error:
+            continue
+    return out
+
+
+def _wait_gone(pids: set[int], seconds: float = 20) -> set[int]:
+    deadline = time.monotonic() + seconds
+    alive = set(pids)
+    while alive and time.monotonic() < deadline:
+        alive = {p for p in alive if psutil.pid_exists(p)
+                 and psutil.Process(p).status() != psutil.STATUS_ZOMBIE}  # fmt: skip
+        time.sleep(0.05)
+    return alive
+
+
+def _tmp_files(out: Path) -> list[str]:
+    return sorted(p.name for p in out.rglob("*") if p.name.endswith(".tmp"))
+
+
+def _sigint_ignored(pid: int) -> bool:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigIgn:"):
+            return bool(int(line.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+    raise AssertionError("no SigIgn line")
+
+
+def _conns(pid: int) -> set[tuple]:
+    return {(c.family, c.type, c.laddr, c.raddr, c.status)
+            for c in psutil.Process(pid).net_connections(kind="all")}  # fmt: skip
+
+
+@LINUX
+def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_threads(
+    tmp_path, problem, design, reference, monkeypatch
+):
+    """No socket is opened (a LocalCluster listens on several), the children ignore SIGINT
+    (this process does not), and the fork happens before the progress bar's monitor thread
+    starts (the bar is on here: that thread exists while the chunks run)."""
+    me = os.getpid()
+    before = _conns(me)
+    at_fork: list[list[str]] = []
+    fork = os.fork
+
+    def watched_fork():
+        if os.getpid() == me:
+            at_fork.append([f"{type(t).__name__}:{t.name}" for t in threading.enumerate()])
+        return fork()
+
+    monkeypatch.setattr(os, "fork", watched_fork)
+    seen: dict[str, object] = {}
+
+    def look(info):
+        if seen:
+            return
+        kids = _children()
+        seen["kids"] = kids
+        seen["ignored"] = [_sigint_ignored(k) for k in kids]
+        seen["kid_conns"] = set().union(*(_conns(k) for k in kids))
+        seen["new_conns"] = _conns(me) - before
+        seen["handler"] = signal.getsignal(signal.SIGINT)
+        seen["threads"] = [type(t).__name__ for t in threading.enumerate()]
+
+    res = run_campaign(problem, design, tmp_path / "p", 10, 4, chunk=3, workers=2,
+                       on_chunk=look, progress=True)  # fmt: skip
+    assert res.where == "on 2 forked worker processes"
+    assert len(at_fork) == 2  # both children forked from here
+    for threads in at_fork:
+        assert not [t for t in threads if t.startswith("TMonitor") or ":lossympc-" in t], threads
+    assert "TMonitor" in seen["threads"]  # the bar's thread ran meanwhile (the check matters)
+    assert len(seen["kids"]) == 2 and all(seen["ignored"])
+    assert seen["handler"] is signal.default_int_handler  # Ctrl-C still interrupts this one
+    assert seen["new_conns"] == set()
+    assert seen["kid_conns"] <= before  # at most what they inherited; none listens
+    assert not [c for c in seen["kid_conns"] if c[-1] == psutil.CONN_LISTEN]
+    assert_same(load_results(tmp_path / "p"), reference)
+    assert not _wait_gone(seen["kids"], 5), "children left running after the campaign"
+
+
+def _dying_at(start_at: int, monkeypatch) -> None:
+    """Chunks starting at episode ``start_at`` end their (forked) process at once."""
+    call = campaign._ChunkRunner.__call__
+
+    def dying(self, seed, start, stop):
+        if start == start_at and os.getpid() != PARENT:
+            os._exit(7)
+        return call(self, seed, start, stop)
+
+    monkeypatch.setattr(campaign._ChunkRunner, "__call__", dying)
+
+
+PARENT = os.getpid()
+
+
+def test_a_child_that_dies_is_one_clear_error_and_resume_finishes(
+    tmp_path, problem, design, reference, monkeypatch
+):
+    out = tmp_path / "d"
+    before = _children()
+    _dying_at(6, monkeypatch)
+    with pytest.raises(CampaignError) as info:
+        run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
+    msg = str(info.value)
+    assert "\n" not in msg and "worker process died (exit status 7)" in msg, msg
+    assert "finished so far are kept" in msg and "--resume" in msg
+    assert not _wait_gone(_children() - before), "pool processes left running"
+    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False
+    assert not (out / "episodes.nc").exists()
+    monkeypatch.undo()
+    res = run_campaign(problem, design, out, resume=True, workers=2)
+    assert res.chunks_run + res.chunks_reused == 4 and res.chunks_run >= 1
+    assert_same(load_results(out), reference)
+
+
+def test_cli_a_dead_worker_is_exit_status_2_in_one_line(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "c"
+    args = ["simulate", "thesis-ch2", "--out", str(out), "--episodes", "20", "--chunk", "5",
+            "--workers", "2", "--set", GAINS[0], "--set", GAINS[1], "--set",
+            "simulation.steps=20"]  # fmt: skip
+    _dying_at(10, monkeypatch)
+    code = main(args)
+    _, err = capsys.readouterr()
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("lossympc: error: a worker process died")
+    assert "Traceback" not in err and "--resume" in err
+    monkeypatch.undo()
+    assert main([*args, "--resume"]) == 0
+    ds, _ = load_results(out)
+    assert ds["episode"].values.tolist() == list(range(20))
+
+
+def _group_alive(pgid: int) -> list[int]:
+    alive = []
+    for p in psutil.process_iter(["pid", "status"]):
+        try:
+            if os.getpgid(p.pid) == pgid and p.info["status"] != psutil.STATUS_ZOMBIE:
+                alive.append(p.pid)
+        except (ProcessLookupError, psutil.Error):
+            continue
+    return alive
+
+
+def _start_cli(out: Path, *extra: str) -> subprocess.Popen:
+    args = ["simulate", "thesis-ch2", "--out", str(out), "--episodes", "200", "--seed", "9",
+            "--chunk", "2", "--workers", "2", *SETS, *extra]
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    return subprocess.Popen([sys.executable, "-m", "lossympc.cli", *args],
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env=env)  # fmt: skip
+
+
+def _wait_for_chunks(proc: subprocess.Popen, out: Path, n: int) -> None:
+    deadline = time.monotonic() + 150
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list((out / CHUNKS_DIR).glob("chunk-*.json"))) >= n:
+            return
+        time.sleep(0.01)
+    raise AssertionError(proc.stderr.read().decode() if proc.poll() is not None else "slow")
+
+
+def test_ctrl_c_on_the_process_group_stops_everything_and_resume_finishes(tmp_path, capsys):
+    """SIGINT to the whole group, as a terminal sends it: the children ignore it, the parent
+    stops the pool, removes half-written files, says how to resume; nothing survives."""
+    out = tmp_path / "i"
+    proc = _start_cli(out)
+    try:
+        _wait_for_chunks(proc, out, 2)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    err = err.decode()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "--resume" in err and "Traceback" not in err, err
+    deadline = time.monotonic() + 20
+    while _group_alive(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _group_alive(proc.pid), "processes of the interrupted campaign survived"
+    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    done = len(list((out / CHUNKS_DIR).glob("chunk-*.json")))
+    assert 2 <= done < 100
+    code = main(["simulate", "thesis-ch2", "--out", str(out), "--resume", "--workers", "2",
+                 *SETS])
+    text, err = capsys.readouterr()
+    assert code == 0, err
+    assert f"{done} reused" in text
+    assert load_results(out)[0]["episode"].values.tolist() == list(range(200))
+
+
+@LINUX
+def test_children_end_when_the_parent_is_killed_alone(tmp_path):
+    """SIGKILL to the parent only (no Ctrl-C, no group): the kernel ends its children
+    (PR_SET_PDEATHSIG); without it they would wait on their pipes for ever."""
+    out = tmp_path / "k"
+    proc = _start_cli(out)
+    try:
+        _wait_for_chunks(proc, out, 1)
+        kids = _children(proc.pid)
+        assert len(kids) == 2
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        assert not _wait_gone(kids, 10), "children outlived their parent"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.stderr.close()
+
+
+def test_spawned_children_give_the_same_results(tmp_path, problem, design, reference,
+                                                monkeypatch):  # fmt: skip
+    """Where there is no fork: spawned children unpickle the payload, store their chunks,
+    same files."""
+    monkeypatch.setattr(campaign, "_START_METHOD", "spawn")
+    res = run_campaign(problem, design, tmp_path / "s", 10, 4, chunk=3, workers=2)
+    assert res.where == "on 2 spawned worker processes" and res.chunks_run == 4
+    assert_same(load_results(tmp_path / "s"), reference)
+
+
+def test_without_checkpoints_the_children_return_the_arrays(problem, design, reference):
+    res = run_campaign(problem, design, None, 10, 4, chunk=3, workers=2, checkpoint=False)
+    assert res.where == "on 2 forked worker processes" and res.chunks_run == 4
+    assert_same((res.dataset, res.summary), reference)
