@@ -308,14 +308,16 @@ def input_hashes(inputs: Mapping[str, str]) -> dict[str, dict[str, str]]:
 def default_chunk(episodes: int, in_process: bool = False, workers: int | None = None) -> int:
     """Episodes per chunk when none is given: on a cluster of unknown size about 40 chunks,
     at most 250 episodes each (a chunk of thesis-ch2 is then well under a second of one
-    core); on a private LocalCluster of ``workers`` workers about 4 chunks per worker, at
-    most 1024 each; in this process (``in_process``) about 10 chunks, at most 1000 each:
-    chunks there only checkpoint, and each costs its files (~25 ms), so fewer is faster.
+    core); on a local pool of ``workers`` processes about 4 chunks per worker, at most 1024
+    each; in this process (``in_process``) about 10 chunks, at most 1000 each: chunks there
+    only checkpoint, and each costs its files (~25 ms), so fewer is faster.
 
     Large chunks matter because a chunk's episodes run in lock-step, up to 16 lanes of one
     per 64 episodes (:class:`~lossympc.sim.linear.EpisodeRunner`): chunks of 250 run on 4
-    lanes. Measured on thesis-ch2, 10,000 episodes, 2 workers: episode time 3.9 s with
-    chunks of 250, 3.3 s with 1250 (one process: 5.1 s)."""
+    lanes. On a forked pool of 2 (thesis-ch2, 10,000 episodes, shared 2-core machine) chunks
+    of 625, 1024, 1250 and 2500 gave the same episode time within the noise (best of 4:
+    3.57-3.70 s); about 4 per worker keep the progress bar moving and let a worker whose core
+    another process takes fall behind by less than a whole quarter of its share."""
     if in_process:
         return max(1, min(4 * _MAX_DEFAULT_CHUNK, math.ceil(episodes / 10)))
     if workers is not None:
@@ -461,10 +463,11 @@ def _run_chunk(
 
 # --------------------------------------------------------------------------- the local pool
 
-#: How the children of a local pool start: ``"fork"`` where the platform has it (Linux,
-#: macOS: they inherit the imported modules and the built scenario and design, nothing is
-#: pickled or imported), else ``"spawn"`` (each child imports lossympc and unpickles them).
-_START_METHOD = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+#: How the children of a local pool start: ``"fork"`` on Linux (they inherit the imported
+#: modules and the built scenario and design: nothing is pickled or imported), else
+#: ``"spawn"`` (each child imports lossympc and unpickles them on its first chunk; macOS has
+#: fork, but system libraries there are not fork-safe).
+_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 #: In a pool child: its payload ``(scenario, design, controller factory)``, or its pickled
 #: bytes when spawned, and once its first chunk ran, its :class:`_ChunkRunner`.
 _child: dict[str, Any] = {}
