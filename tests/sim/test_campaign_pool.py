@@ -129,14 +129,19 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
     """No socket is opened (a LocalCluster listens on several), the children ignore SIGINT
     (this process does not), and the fork happens before the progress bar's monitor thread
     starts (the bar is on here: that thread exists while the chunks run)."""
+    for t in threading.enumerate():  # a bar another test left open keeps its monitor
+        if type(t).__name__ == "TMonitor":
+            t.exit()  # (tqdm starts a new one with the next bar)
     me = os.getpid()
     before = _conns(me)
+    earlier = {t.ident for t in threading.enumerate()}  # not this campaign's
     at_fork: list[list[str]] = []
     fork = os.fork
 
     def watched_fork():
         if os.getpid() == me:
-            at_fork.append([f"{type(t).__name__}:{t.name}" for t in threading.enumerate()])
+            at_fork.append([f"{type(t).__name__}:{t.name}" for t in threading.enumerate()
+                            if t.ident not in earlier])  # fmt: skip
         return fork()
 
     monkeypatch.setattr(os, "fork", watched_fork)
@@ -157,8 +162,7 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
                        on_chunk=look, progress=True)  # fmt: skip
     assert res.where == "on 2 forked worker processes"
     assert len(at_fork) == 2  # both children forked from here
-    for threads in at_fork:
-        assert not [t for t in threads if t.startswith("TMonitor") or ":lossympc-" in t], threads
+    assert at_fork == [[], []]  # no thread started by this campaign existed at the forks
     assert "TMonitor" in seen["threads"]  # the bar's thread ran meanwhile (the check matters)
     assert len(seen["kids"]) == 2 and all(seen["ignored"])
     assert seen["handler"] is signal.default_int_handler  # Ctrl-C still interrupts this one
