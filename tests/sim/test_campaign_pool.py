@@ -308,6 +308,27 @@ def test_children_end_when_the_parent_is_killed_alone(tmp_path):
         proc.stderr.close()
 
 
+def test_a_pool_that_cannot_start_is_one_clear_error(tmp_path, problem, design, monkeypatch):
+    fork, forks = os.fork, []
+
+    def second_fails():  # the system refuses the second child (RLIMIT_NPROC, memory)
+        if forks:
+            raise BlockingIOError(11, "Resource temporarily unavailable")
+        forks.append(1)
+        return fork()
+
+    before = _children()
+    monkeypatch.setattr(os, "fork", second_fails)
+    out = tmp_path / "f"
+    with pytest.raises(CampaignError, match=r"could not start 2 worker processes \(.*"
+                       r"Resource temporarily unavailable\); run in this process with "
+                       r"--workers 1"):  # fmt: skip
+        run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
+    assert not _wait_gone(_children() - before, 10), "the child that did start was left"
+    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False
+
+
 def test_spawned_children_give_the_same_results(tmp_path, problem, design, reference,
                                                 monkeypatch):  # fmt: skip
     """Where there is no fork: spawned children unpickle the payload, store their chunks,

@@ -578,6 +578,8 @@ class _LocalPool:
         if self._executor is None:
             return
         executor, self._executor = self._executor, None
+        if not self._processes:  # start() failed half-way: the children it did start
+            self._processes = list((getattr(executor, "_processes", None) or {}).values())
         if error:
             for p in self._processes:
                 with contextlib.suppress(Exception):
@@ -589,8 +591,19 @@ class _LocalPool:
 
     @contextlib.contextmanager
     def running(self) -> Iterator[_LocalPool]:
-        """:meth:`start`, then :meth:`close` on exit (``error=True`` on an exception)."""
-        self.start()
+        """:meth:`start`, then :meth:`close` on exit (``error=True`` on an exception); a
+        pool that cannot start (the system refuses more processes) is a :class:`CampaignError`."""
+        try:
+            self.start()
+        except OSError as exc:
+            self.close(error=True)
+            raise CampaignError(
+                f"could not start {self.workers} worker processes ({exc}); run in this "
+                "process with --workers 1"
+            ) from None
+        except BaseException:
+            self.close(error=True)
+            raise
         try:
             yield self
         except BaseException:
@@ -615,27 +628,29 @@ def _run_on_pool(
     from concurrent.futures.process import BrokenProcessPool
 
     where = None if chunk_dir is None else str(chunk_dir)
-    futures = {pool.submit(seed, j, start, stop, where, campaign_id): (j, start, stop)
-               for j, start, stop in todo}  # fmt: skip
-    for fut in as_completed(futures):
-        j, start, stop = futures[fut]
-        try:
+    futures: dict[Any, tuple[int, int, int]] = {}
+    j, start, stop = todo[0]
+    try:
+        for j, start, stop in todo:  # a child may die already while these are submitted
+            futures[pool.submit(seed, j, start, stop, where, campaign_id)] = (j, start, stop)
+        for fut in as_completed(futures):
+            j, start, stop = futures[fut]
             result = fut.result()
-        except BrokenProcessPool:
-            codes = sorted({p.exitcode for p in pool._processes if p.exitcode})
-            if any(c != -signal.SIGTERM for c in codes):  # not the ones the pool ended since
-                codes = [c for c in codes if c != -signal.SIGTERM]
-            how = ", ".join(f"killed by signal {-c}" if c < 0 else f"exit status {c}"
-                            for c in codes)  # fmt: skip
-            how = f" ({how})" if how else ""
-            kept = ("the chunks finished so far are kept; rerun with --resume to continue"
-                    if chunk_dir is not None else "rerun the campaign")  # fmt: skip
-            raise CampaignError(
-                f"a worker process died{how} while running chunk {j} (episodes "
-                f"{start}..{stop - 1}) or another; {kept}"
-            ) from None
-        accept(j, start, stop, result)
-        tick(j, start, stop)
+            accept(j, start, stop, result)
+            tick(j, start, stop)
+    except BrokenProcessPool:
+        codes = sorted({p.exitcode for p in pool._processes if p.exitcode})
+        if any(c != -signal.SIGTERM for c in codes):  # not the ones the pool ended since
+            codes = [c for c in codes if c != -signal.SIGTERM]
+        how = ", ".join(f"killed by signal {-c}" if c < 0 else f"exit status {c}"
+                        for c in codes)  # fmt: skip
+        how = f" ({how})" if how else ""
+        kept = ("the chunks finished so far are kept; rerun with --resume to continue"
+                if chunk_dir is not None else "rerun the campaign")  # fmt: skip
+        raise CampaignError(
+            f"a worker process died{how} while running chunk {j} (episodes "
+            f"{start}..{stop - 1}) or another; {kept}"
+        ) from None
 
 
 # --------------------------------------------------------------------------- results
