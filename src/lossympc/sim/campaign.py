@@ -314,10 +314,10 @@ def default_chunk(episodes: int, in_process: bool = False, workers: int | None =
 
     Large chunks matter because a chunk's episodes run in lock-step, up to 16 lanes of one
     per 64 episodes (:class:`~lossympc.sim.linear.EpisodeRunner`): chunks of 250 run on 4
-    lanes. On a forked pool of 2 (thesis-ch2, 10,000 episodes, shared 2-core machine) chunks
-    of 625, 1024, 1250 and 2500 gave the same episode time within the noise (best of 4:
-    3.57-3.70 s); about 4 per worker keep the progress bar moving and let a worker whose core
-    another process takes fall behind by less than a whole quarter of its share."""
+    lanes. On a forked pool of 2 (thesis-ch2, 10,000 episodes, quiet 2-core machine, median
+    of 3) chunks of 625, 1024 and 1250 took 3.24, 3.23 and 3.20 s, of 2500 and 5000 3.70 and
+    3.44 s (the last chunk's verification and an uneven tail run alone); about 4 per worker
+    also keep the progress bar moving."""
     if in_process:
         return max(1, min(4 * _MAX_DEFAULT_CHUNK, math.ceil(episodes / 10)))
     if workers is not None:
