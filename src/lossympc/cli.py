@@ -261,8 +261,9 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         type=int,
         default=None,
         metavar="W",
-        help=f"run {what} on a local Dask cluster of W worker processes (127.0.0.1); W=1 runs "
-        "in this process; default: one per core from 1000 episodes on, else in this process",
+        help=f"run {what} on W worker processes forked from this one (pipes only, no "
+        "socket); W=1 runs in this process; default: one per core from 1000 episodes on, "
+        "else in this process",
     )
     where.add_argument(
         "--scheduler",
@@ -282,7 +283,8 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         default=None,
         metavar="C",
         help="episodes per task and per checkpoint file (default: N/40, at most 250, on a "
-        "cluster; N/10, at most 1000, with --workers 1)",
+        "cluster; N/(4W), at most 1024, with --workers W >= 2; N/10, at most 1000, with "
+        "--workers 1)",
     )
     p.add_argument(
         "--resume",
