@@ -538,7 +538,9 @@ class _LocalPool:
     before any closing thread (:func:`_close_in_background`), so no thread of lossympc holds
     a lock at the fork; a thread the caller started itself is the caller's business (the
     children touch no lock but the pool's own queues and the logging module's, which Python
-    re-initializes after a fork). The children are forked with SIGINT ignored (no window in
+    re-initializes after a fork). Native thread pools started before the fork (OpenBLAS,
+    Arrow's, used by the parquet warm-up) reset themselves in a child (their at-fork
+    handlers). The children are forked with SIGINT ignored (no window in
     which Ctrl-C could reach one) and ignore it for good (:func:`_child_init`)."""
 
     def __init__(self, workers: int, payload: tuple[Any, Any, Any]) -> None:
@@ -675,7 +677,7 @@ class CampaignResult:
     ``summary.parquet``), ``risk`` the :func:`~lossympc.network.risk.campaign_risk` report,
     ``chunks_run``/``chunks_reused`` how many chunks this call computed / found done,
     ``episodes_run`` the episodes this call computed, ``seconds`` their wall-clock time
-    (after the cluster start and the design), ``where`` where they ran.
+    (after the design and the pool or cluster start), ``where`` where they ran.
     """
 
     dataset: Any
