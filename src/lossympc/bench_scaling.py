@@ -18,9 +18,10 @@ the slope of a straight-line fit of log(median) on log(x), ``np.polyfit`` of deg
     ε-mRPI (ε = 1e-3, W = [-1, 1]^n as a polytope) of dense random coupled systems,
     ‖Φ‖₂ = 0.8 and spectral radius 0.95 (non-normal), n in {2, 4, 6, 8}. Seconds.
 ``campaign_vs_workers``
-    thesis-ch2 campaign throughput (episodes per second of episode time, design and cluster
-    start excluded) with 1 (in process) and 2 workers (Dask LocalCluster). With two points
-    the "fit" is the line through them: slope 1 is perfect scaling.
+    thesis-ch2 campaign throughput with 1 (in process) and 2 workers (a pool forked from
+    this process), in episodes per second of episode time (design and pool start excluded)
+    and of the whole ``run_campaign`` call (pool start, merge and files included). With two
+    points the "fit" is the line through them: slope 1 is perfect scaling.
 
 Files written in DIR: ``scaling.json`` (everything, the contract read by
 :mod:`lossympc.report.scaling`), ``scaling.csv`` (one row per curve, series and x) and one
@@ -237,18 +238,22 @@ def campaign_vs_workers(reps: int, episodes: int, workers: Sequence[int] = WORKE
                 wall[w].append(time.perf_counter() - t0)
                 rate[w].append(episodes / res.seconds)
     pts = [summarize(rate[w]) for w in workers]
-    for w, p in zip(workers, pts, strict=True):
+    whole = [summarize([episodes / t for t in wall[w]]) for w in workers]
+    for w, p, q in zip(workers, pts, whole, strict=True):
         log(f"campaign vs workers: {w} worker(s)  {p['median']:.0f} episodes/s"
-            f" [{p['min']:.0f}..{p['max']:.0f}]")
+            f" [{p['min']:.0f}..{p['max']:.0f}] of episode time, {q['median']:.0f}/s"
+            f" [{q['min']:.0f}..{q['max']:.0f}] of the whole run")
     return {"title": f"thesis-ch2 campaign throughput vs workers ({episodes} episodes)",
             "x_name": "workers", "x_label": "workers", "y_label": "episodes per second",
             "unit": "1/s", "x": list(workers),
-            "series": {"episodes/s (episode time)": _series(workers, pts)},
+            "series": {"episodes/s (episode time)": _series(workers, pts),
+                       "episodes/s (whole run_campaign)": _series(workers, whole)},
             "wall_s_median": [statistics.median(wall[w]) for w in workers],
             "episodes": episodes,
-            "note": "1 worker: in process, no Dask; 2: Dask LocalCluster; the rate excludes"
-                    " the design and the cluster start (wall_s_median includes them and the"
-                    " merge). With two points the slope is the line through them."}
+            "note": "1 worker: in process; 2: a pool forked from this process (no Dask);"
+                    " episode time excludes the design and the pool start, the whole run"
+                    " (wall_s_median) includes the pool start and stop, the merge and the"
+                    " files. With two points the slope is the line through them."}
 
 
 # ------------------------------------------------------------------ output

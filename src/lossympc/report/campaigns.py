@@ -2,7 +2,7 @@
 
 Three experiments on ``thesis-ch2`` (none of them in the thesis, which shows single runs):
 
-1. a large campaign on a Dask LocalCluster: every episode keeps the constraints, the error
+1. a large campaign on local worker processes: every episode keeps the constraints, the error
    stays in E and the deviation in S (the thesis' claim, checked on thousands of
    realizations), and how fast;
 2. a sweep over the dropout bounds of both channels: where the design stops existing (the
@@ -81,7 +81,7 @@ def run_campaigns(
         "design bounds they break."
     )
 
-    # 1. a large campaign on Dask
+    # 1. a large campaign on local worker processes
     problem = load_problem("thesis-ch2")
     design = problem.design()
     res = run_campaign(problem, design, work / "large", cfg.episodes, 0, workers=cfg.workers)
