@@ -19,7 +19,10 @@ same process, with the 1-minute load average beside it (the machine is shared).
    verified) and the whole ``run_campaign`` call (pool start and stop, merge and files
    included); CPU seconds of this process and of the worker processes (``RUSAGE_CHILDREN``:
    the pool's children are reaped before ``run_campaign`` returns); results checked
-   identical.
+   identical. ``--worker-pairs`` pairs, interleaved (1, W, W, 1, ...), median and range of
+   the speed-ups; before each pair, the machine's parallel capacity: W forked processes
+   running the bare loop at once against one alone (a shared or hyper-threaded machine
+   gives less than W; the pool cannot beat it).
 4. ``phases``: seconds per phase of ``simulate --workers W`` (benchmarks/profile_simulate.py
    in a subprocess), empty design cache and cached.
 
@@ -160,47 +163,102 @@ def bench_phases(scenario: str, overrides: list[str], episodes: int, workers: li
     return out
 
 
-def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: Path) -> dict:
-    rows: dict[str, Any] = {}
-    results = {}
-    for w in (1, workers):
-        before = load()
-        c0, k0 = time.process_time(), resource.getrusage(resource.RUSAGE_CHILDREN)
+def _loop_alone_and_paired(problem: Any, design: Any, episodes: int, workers: int) -> float:
+    """The machine's parallel capacity this minute: ``workers`` forked processes each running
+    the bare loop over ``episodes`` episodes at once, against one doing it alone (speed-up
+    of the total rate; ``workers`` is the ideal). Nothing is shared between them but the
+    machine: what a pool of ``workers`` could reach at best."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    runner = EpisodeRunner(problem.scenario, design)
+
+    def work(q: Any) -> None:
+        runner.run_many(0, range(min(episodes, 1024)))  # lanes built, caches warm
         t0 = time.perf_counter()
-        res = run_campaign(problem, design, tmp / f"w{w}", episodes, 0, workers=w,
-                           progress=False)  # fmt: skip
-        wall = time.perf_counter() - t0
-        k1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers, once reaped
-        client_cpu = time.process_time() - c0
-        workers_cpu = (k1.ru_utime - k0.ru_utime) + (k1.ru_stime - k0.ru_stime)
-        results[w] = res
-        lim = limit_of(res.dataset["step_time"].values, problem.scenario.steps)
-        rows[f"workers={w}"] = {
-            "seconds": res.seconds, "episodes_per_s": episodes / res.seconds,
-            "wall_s": wall, "episodes_per_wall_s": episodes / wall,
-            "client_cpu_s": client_cpu, "workers_cpu_s": workers_cpu,
-            "fraction_of_one_core_limit": episodes / res.seconds / lim, "where": res.where,
-            "load_average": [before, load()],
-        }  # fmt: skip
-        print(f"workers={w}: episodes {res.seconds:.2f} s = {episodes / res.seconds:.0f} "
-              f"episodes/s; whole run_campaign {wall:.2f} s = {episodes / wall:.0f}/s "
-              f"({res.where}); CPU client {client_cpu:.2f} s + workers {workers_cpu:.2f} s; "
-              f"load {rows[f'workers={w}']['load_average']}", flush=True)
-    for name in ("x", "u", "xhat", "u_source"):
-        np.testing.assert_array_equal(results[1].dataset[name].values,
-                                      results[workers].dataset[name].values)
-    one, many = rows["workers=1"], rows[f"workers={workers}"]
-    rows["speedup"] = many["episodes_per_s"] / one["episodes_per_s"]
-    rows["speedup_whole_run"] = one["wall_s"] / many["wall_s"]
-    # what an idle machine with `workers` cores would give if the CPU work of the run
-    # (client + workers) spread evenly over them and nothing waited: an upper bound
-    cpu_one = one["client_cpu_s"] + one["workers_cpu_s"]
-    cpu_many = many["client_cpu_s"] + many["workers_cpu_s"]
-    rows["speedup_cpu_bound"] = cpu_one / (cpu_many / workers)
-    print(f"speed-up of {workers} workers over 1: episodes {rows['speedup']:.2f}x, whole run "
-          f"{rows['speedup_whole_run']:.2f}x; CPU {cpu_one:.2f} s vs {cpu_many:.2f} s "
-          f"(upper bound on {workers} idle cores {rows['speedup_cpu_bound']:.2f}x)", flush=True)
-    return rows
+        runner.run_many(1, range(episodes))
+        q.put(time.perf_counter() - t0)
+
+    def run(n: int) -> list[float]:
+        q = ctx.Queue()
+        procs = [ctx.Process(target=work, args=(q,)) for _ in range(n)]
+        for pr in procs:
+            pr.start()
+        times = [q.get() for _ in procs]
+        for pr in procs:
+            pr.join()
+        return times
+
+    alone = run(1)[0]
+    paired = run(workers)
+    return sum(episodes / t for t in paired) / (episodes / alone)
+
+
+def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: Path,
+                  pairs: int = 5) -> dict:
+    """``pairs`` interleaved pairs of campaigns, workers=1 and workers=W (order alternating),
+    each with the machine's parallel capacity measured just before it."""
+    runs: list[dict[str, Any]] = []
+    for r in range(pairs):
+        capacity = _loop_alone_and_paired(problem, design, episodes // workers, workers)
+        rows: dict[str, Any] = {"parallel_capacity": capacity}
+        results = {}
+        for w in ((1, workers) if r % 2 == 0 else (workers, 1)):
+            before = load()
+            c0, k0 = time.process_time(), resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            res = run_campaign(problem, design, tmp / f"w{w}-{r}", episodes, 0, workers=w,
+                               progress=False)  # fmt: skip
+            wall = time.perf_counter() - t0
+            k1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers, once reaped
+            client_cpu = time.process_time() - c0
+            workers_cpu = (k1.ru_utime - k0.ru_utime) + (k1.ru_stime - k0.ru_stime)
+            results[w] = res
+            lim = limit_of(res.dataset["step_time"].values, problem.scenario.steps)
+            rows[f"workers={w}"] = {
+                "seconds": res.seconds, "episodes_per_s": episodes / res.seconds,
+                "wall_s": wall, "episodes_per_wall_s": episodes / wall,
+                "client_cpu_s": client_cpu, "workers_cpu_s": workers_cpu,
+                "fraction_of_one_core_limit": episodes / res.seconds / lim, "where": res.where,
+                "load_average": [before, load()],
+            }  # fmt: skip
+            print(f"pair {r}, workers={w}: episodes {res.seconds:.2f} s = "
+                  f"{episodes / res.seconds:.0f} episodes/s; whole run_campaign {wall:.2f} s "
+                  f"= {episodes / wall:.0f}/s ({res.where}); CPU client {client_cpu:.2f} s + "
+                  f"workers {workers_cpu:.2f} s; load {rows[f'workers={w}']['load_average']}",
+                  flush=True)  # fmt: skip
+        for name in ("x", "u", "xhat", "u_source"):
+            np.testing.assert_array_equal(results[1].dataset[name].values,
+                                          results[workers].dataset[name].values)
+        one, many = rows["workers=1"], rows[f"workers={workers}"]
+        rows["speedup"] = many["episodes_per_s"] / one["episodes_per_s"]
+        rows["speedup_whole_run"] = one["wall_s"] / many["wall_s"]
+        # what an idle machine with `workers` cores would give if the CPU work of the run
+        # (client + workers) spread evenly over them and nothing waited: an upper bound
+        cpu_one = one["client_cpu_s"] + one["workers_cpu_s"]
+        cpu_many = many["client_cpu_s"] + many["workers_cpu_s"]
+        rows["speedup_cpu_bound"] = cpu_one / (cpu_many / workers)
+        print(f"pair {r}: speed-up of {workers} workers over 1: episodes {rows['speedup']:.2f}x, "
+              f"whole run {rows['speedup_whole_run']:.2f}x; CPU {cpu_one:.2f} s vs "
+              f"{cpu_many:.2f} s (upper bound on {workers} idle cores "
+              f"{rows['speedup_cpu_bound']:.2f}x); {workers} bare loops in parallel "
+              f"{capacity:.2f}x one alone", flush=True)  # fmt: skip
+        runs.append(rows)
+    out: dict[str, Any] = {"pairs": runs}
+    for key in ("speedup", "speedup_whole_run", "speedup_cpu_bound", "parallel_capacity"):
+        vals = [r[key] for r in runs]
+        out[key] = float(np.median(vals))
+        out[f"{key}_range"] = [min(vals), max(vals)]
+    print(f"speed-up of {workers} workers over 1, median of {pairs} pairs [range]: episodes "
+          f"{out['speedup']:.2f}x {_rng(out['speedup_range'])}, whole run "
+          f"{out['speedup_whole_run']:.2f}x {_rng(out['speedup_whole_run_range'])}; "
+          f"{workers} bare loops in parallel {out['parallel_capacity']:.2f}x "
+          f"{_rng(out['parallel_capacity_range'])}", flush=True)  # fmt: skip
+    return out
+
+
+def _rng(r: list[float]) -> str:
+    return f"[{r[0]:.2f}-{r[1]:.2f}]"
 
 
 def main() -> None:
@@ -211,6 +269,8 @@ def main() -> None:
     ap.add_argument("--loop-episodes", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--worker-pairs", type=int, default=5,
+                    help="interleaved pairs of workers=1 / workers=W campaigns")
     ap.add_argument("--parts", default="loop,cli,workers")  # and "phases"
     ap.add_argument("--out", default=None)
     ap.add_argument("--phase-workers", default="1,2",
@@ -234,7 +294,7 @@ def main() -> None:
                                          Path(tmp), args.phase_pythonpath)  # fmt: skip
         if "workers" in parts:
             res["workers"] = bench_workers(problem, design, args.episodes, args.workers,
-                                           Path(tmp))  # fmt: skip
+                                           Path(tmp), args.worker_pairs)  # fmt: skip
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
 
