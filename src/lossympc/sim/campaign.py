@@ -36,9 +36,10 @@ the design on each worker instead would cost the gain search (10 s for thesis-ch
 K/L fixed, still about 1.6 s per worker. A chunk's episodes are simulated into stacked arrays
 (:meth:`~lossympc.sim.linear.EpisodeRunner.run_many`) and its summary rows computed from them
 (:func:`~lossympc.sim.results.summary_from_arrays`). A pool child (same machine, same folders)
-stores the chunk's files itself and returns only their record, and this process reads the
-files back and verifies them (:func:`_load_chunk`) as each chunk arrives (a tick of the
-progress bar and of ``on_chunk``). A Dask worker (maybe on another machine) returns the
+stores the chunk's files itself (the checkpoint) and returns the arrays and summary rows
+over the pool's pipe; this process merges them from memory, as it does with its own chunks
+(the files are read and verified only by a later ``--resume``), a tick of the progress bar
+and of ``on_chunk`` per chunk. A Dask worker (maybe on another machine) returns the
 arrays and this process writes them. A pool child that dies (killed, out of memory) ends the
 campaign with a :class:`CampaignError` (the chunks stored so far are kept: ``--resume``
 continues); Ctrl-C (SIGINT to the whole process group) is ignored by the children and stops
@@ -497,9 +498,11 @@ def _pool_chunk(
 ) -> Any:
     """A pool task: chunk ``j`` (episodes ``start .. stop-1``). The child's runner is built on
     its first chunk and reused for every later one (a pool serves one campaign). With
-    ``chunk_dir`` the child stores the chunk itself (:func:`_store_chunk`) and returns only
-    its record, which the parent verifies (:func:`_load_chunk`); without (no checkpoint) it
-    returns the arrays and summary rows."""
+    ``chunk_dir`` the child stores the chunk itself (:func:`_store_chunk`: the checkpoint);
+    either way it returns the arrays and summary rows, which the parent merges as they came
+    (over the pool's pipe, ~7 MB and a few ms per 1000 thesis-ch2 episodes) instead of
+    reading the files back (~30 ms of the parent's CPU per chunk, taken from the children
+    on a machine with as many cores as children)."""
     runner = _child.get("runner")
     if runner is None:
         payload = _child["payload"]
@@ -507,14 +510,14 @@ def _pool_chunk(
             payload = pickle.loads(payload)
         runner = _child["runner"] = _ChunkRunner(*payload)
     result = runner(seed, start, stop)
-    if chunk_dir is None:
-        return result
-    return _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
+    if chunk_dir is not None:
+        _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
+    return result
 
 
 def _parquet_warm_up() -> None:
     """Import what writing and reading a chunk's summary needs (pandas, pyarrow's parquet:
-    ~0.3-0.5 s). This process needs them anyway to verify the chunks; done before the fork,
+    ~0.3-0.5 s). This process needs them anyway for the merge; done before the fork,
     the children inherit them instead of each importing them on its first chunk."""
     import pandas as pd
 
@@ -623,9 +626,10 @@ def _run_on_pool(
     chunk_dir: Path | None,
     campaign_id: str,
 ) -> None:
-    """Run the chunks ``todo`` on ``pool``; each returned record (or result, without
-    ``chunk_dir``) goes to ``accept``, then ``tick``. A child that dies is a
-    :class:`CampaignError` (the chunks stored so far stay: ``--resume`` continues)."""
+    """Run the chunks ``todo`` on ``pool``; each returned result (arrays, summary rows; the
+    child stored them in ``chunk_dir`` first, if given) goes to ``accept``, then ``tick``.
+    A child that dies is a :class:`CampaignError` (the chunks stored so far stay:
+    ``--resume`` continues)."""
     from concurrent.futures import as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -641,6 +645,11 @@ def _run_on_pool(
             accept(j, start, stop, result)
             tick(j, start, stop)
     except BrokenProcessPool:
+        # the pool can notice a dead child (its pipe closed) a moment before the kernel has
+        # its exit status: wait for one, briefly
+        deadline = time.monotonic() + 2.0
+        while not any(p.exitcode for p in pool._processes) and time.monotonic() < deadline:
+            time.sleep(0.01)
         codes = sorted({p.exitcode for p in pool._processes if p.exitcode})
         if any(c != -signal.SIGTERM for c in codes):  # not the ones the pool ended since
             codes = [c for c in codes if c != -signal.SIGTERM]
@@ -953,7 +962,7 @@ def _load_chunk(
     folder: Path, j: int, start: int, stop: int, campaign_id: str,
     record: Mapping[str, Any] | None = None,
 ) -> tuple[dict, Any]:
-    """A stored chunk (by an earlier run, or by a worker), read and verified (merged from
+    """A stored chunk (by an earlier run), read and verified (merged from
     verified bytes only); ``record``: the checksums the writer reported, which the record on
     disk must repeat."""
     got = _verified_chunk(folder, j, start, stop, campaign_id, record)
@@ -1372,14 +1381,11 @@ def _run_campaign(
         t0 = time.perf_counter()
         try:
             if pool is not None:
-                # the children store their chunks themselves; this process reads and
-                # verifies them (without checkpoints they return the arrays)
+                # the children store their chunks themselves (the checkpoint) and return
+                # the arrays: merged from memory, as in this process; the files are read
+                # and verified only by a later --resume
                 def accept(j: int, start: int, stop: int, got: Any) -> None:
-                    if checkpoint:
-                        assert chunk_dir is not None
-                        done[j] = _load_chunk(chunk_dir, j, start, stop, campaign_id, got)
-                    else:
-                        done[j] = got
+                    done[j] = got
 
                 def tick(j: int, start: int, stop: int) -> None:
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
