@@ -1,5 +1,6 @@
-"""A private local cluster's workers store their chunks themselves (the client reads and
-verifies them): same results as one worker, damaged chunks caught, nothing left on error.
+"""A local pool's children store their chunks themselves (the checkpoint, read and verified
+by --resume) and return the arrays: same results as one worker, damaged chunks caught on
+resume, nothing left on error.
 
 The plant is not the thesis' one: coupled, open-loop unstable, 4 states, 2 inputs, 2 outputs.
 """
