@@ -155,6 +155,26 @@ def test_summary_rows_match_a_plain_per_step_reference(scheme, block, monkeypatc
     assert json.loads(ds.attrs["Q"]) == scenario.Q.tolist()
 
 
+def test_a_diverged_episode_breaks_the_state_constraint():
+    """A state that overflowed (inf, or NaN from inf - inf) is an excess of +inf, counted as
+    a broken constraint; before, A x - b gave NaN, which compares as inside."""
+    rng = np.random.default_rng(5)
+    scenario, design = _problem(rng, "dropout-output-feedback")
+    arrays = _arrays(rng, design)
+    arrays["x"][0, 4, 1] = np.inf
+    arrays["x"][1, 6, 0] = np.nan
+    arrays["u"][3, 2, 0] = -np.inf
+    with np.errstate(over="ignore", invalid="ignore"):
+        got = summary_from_arrays(arrays, scenario, design, 3)
+    assert np.isinf(got["max_state_excess"][[0, 1]]).all()
+    assert np.isinf(got["max_input_excess"][3])
+    finite = np.isfinite(arrays["x"]).all(axis=(1, 2))
+    finite &= np.isfinite(arrays["x_final"]).all(axis=1)
+    assert np.isfinite(got["max_state_excess"][finite]).all()
+    counts = results.violation_counts(got)
+    assert counts["state constraint broken"] >= 2 and counts["input constraint broken"] >= 1
+
+
 def test_points_at_the_tolerance_are_told_apart():
     """A point 1e-9 beyond the tolerance of one of 66 facets is outside, one 1e-9 inside is
     not, in every block position (the block boundary falls on every offset)."""

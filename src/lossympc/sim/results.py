@@ -24,7 +24,8 @@ Files of the earlier layout (sets as JSON ``{"A", "b"}`` attributes ``X``, ``U``
 Summary columns (all recomputed from the dataset by :func:`summarize`; meaning and units in
 :data:`SUMMARY_COLUMNS`, also written into the Parquet schema):
 ``episode``, ``seed``, ``sensor_drop_rate``, ``actuator_drop_rate``,
-``max_state_excess`` (``max_k max(A_X x_k - b_X, 0)`` over ``x_0..x_steps``),
+``max_state_excess`` (``max_k max(A_X x_k - b_X, 0)`` over ``x_0..x_steps``; ``inf`` for a
+diverged episode, some ``x_k`` not finite),
 ``max_input_excess`` (same for ``U``), ``infeasible_steps``,
 ``error_outside_E`` (steps with ``x - x̂ ∉ E`` over ``0..steps``; NA without E),
 ``dev_outside_S`` (steps with ``x̂ - x̄ ∉ S``, or ``x - x̄ ∉ Z`` for tube; NA for nominal;
@@ -97,9 +98,10 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
     "sensor_drop_rate": ("fraction of steps whose S-C packet was lost", "1"),
     "actuator_drop_rate": ("fraction of steps whose C-A packet was lost", "1"),
     "max_state_excess": ("max over k = 0..steps and rows of max(A_X x_k - b_X, 0); 0 when x "
-                         "stayed in X", "state units"),
+                         "stayed in X, inf when some x_k is not finite (diverged)",
+                         "state units"),
     "max_input_excess": ("max over k = 0..steps-1 and rows of max(A_U u_k - b_U, 0); 0 when "
-                         "u stayed in U", "input units"),
+                         "u stayed in U, inf when some u_k is not finite", "input units"),
     "infeasible_steps": ("steps whose OCP had no solution", "steps"),
     "error_outside_E": ("steps k = 0..steps with x - xhat outside E (tolerance tol); NA "
                         "without E", "steps"),
@@ -488,10 +490,16 @@ def _outside(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray], tol: float
 
 
 def _excess(points: np.ndarray, hrep: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Per episode, ``max_k max(A p_k - b, 0)`` over ``points`` ``(E, K, d)``; ``+inf`` for an
+    episode with a non-finite point (a diverged run: ``A p - b`` would give NaN, and NaN
+    compares as inside every bound)."""
     A, b = hrep
-    ex = points @ A.T
-    ex -= b
-    return np.maximum(ex.max(axis=(-1, -2)), 0.0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        ex = points @ A.T
+        ex -= b
+        worst = np.maximum(ex.max(axis=(-1, -2)), 0.0)
+    worst[~np.isfinite(points).all(axis=(-1, -2))] = np.inf
+    return worst
 
 
 def summarize(ds: Any, tol: float = DEFAULT_TOL) -> Any:
