@@ -3,6 +3,7 @@ design's guarantees."""
 
 from __future__ import annotations
 
+import collections
 import json
 
 import numpy as np
@@ -120,14 +121,19 @@ def test_link_delay_jitter_duplicates(thesis, loop_factory, tmp_path):
     hold = {"sc": 0.002, "ca": 0.002}
     log, checks = lp.run(100, seed=2, delay=hold, jitter={"sc": 0.001, "ca": 0.001},
                          duplicate={"sc": 0.4, "ca": 0.4})
-    # the C-A hold is in every round trip of a control packet that reached the plant after
-    # its measurement left it (one answered without the measurement, that being late under
-    # load, may come back before the measurement's send: its rtt is shorter than the holds)
+    # the C-A hold is in every round trip of a control packet computed from its measurement:
+    # the steps the service recorded once, with the measurement. (Under load the service can
+    # answer a step before its held measurement arrives, from the plant's ack, and again when
+    # it does; the plant takes the first answer, which can come back before the measurement
+    # was even sent: that round trip is shorter than the holds.)
     packets = pd.read_parquet(tmp_path / "packets.parquet")
-    first = packets.groupby(["path", "event", "step"]).t.min()
-    meas_sent, ctrl_in = first["sc", "sent"], first["ca", "received"]
-    after = ctrl_in.index[ctrl_in.values > meas_sent.reindex(ctrl_in.index).values]
-    rtt = log.extra["rtt"][after[after < len(log.extra["rtt"])]]
+    answers = collections.defaultdict(list)
+    for line in lp.log_path.read_text().splitlines():
+        rec = json.loads(line)
+        if rec.get("session") == log.session and isinstance(rec.get("k"), int) and "xbar" in rec:
+            answers[rec["k"]].append(bool(rec.get("y_received")))
+    clean = sorted(k for k, ys in answers.items() if ys == [True] and k < log.steps)
+    rtt = log.extra["rtt"][clean]
     rtt = rtt[np.isfinite(rtt)]
     assert rtt.size > 15 and rtt.min() >= 0.002
     ca = packets[packets.path == "ca"]

@@ -208,11 +208,12 @@ class RealTimePlant:
             heapq.heappush(queue, (due, tick[0], kind, payload))
 
         def send(data: bytes, path: str, step: int, seq: int) -> None:
+            t_send = perf()  # before the send: the answer can arrive before sendto returns
             try:
                 sock.sendto(data, self.controller)
                 log(path, step, seq, "sent")
                 if path == "sc" and 0 <= step < steps and not np.isfinite(sent_at[step]):
-                    sent_at[step] = perf()  # the first copy, if the link duplicated it
+                    sent_at[step] = t_send  # the first copy, if the link duplicated it
             except OSError as exc:  # the controller's port is closed: a lost datagram
                 log(path, step, seq, f"send_error:{exc.errno}")
 
