@@ -29,9 +29,15 @@ def _env(key: str = "k" * 32) -> dict[str, str]:
     return env
 
 
+def _as_from_a_terminal() -> None:
+    """The child's SIGINT as a command typed at a terminal has it (a shell running pytest in
+    the background, ``make test &``, would have it ignored for all its children)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _run(args, timeout=120):
     return subprocess.run([*CLI, *args], capture_output=True, text=True, env=_env(),
-                          timeout=timeout)
+                          timeout=timeout, preexec_fn=_as_from_a_terminal)
 
 
 def test_hil_end_to_end(tmp_path):
@@ -86,7 +92,8 @@ def test_controller_killed_and_restarted(tmp_path):
 def test_ctrl_c_on_both_sides(tmp_path):
     log = tmp_path / "c.jsonl"
     svc = subprocess.Popen([*CLI, "serve", "thesis-ch2", *SETS, "--listen", "127.0.0.1:0",
-                            "--log", str(log)], stdout=subprocess.PIPE, text=True, env=_env())
+                            "--log", str(log)], stdout=subprocess.PIPE, text=True, env=_env(),
+                           preexec_fn=_as_from_a_terminal)
     try:
         line = svc.stdout.readline()
         assert "listening on 127.0.0.1:" in line, line
@@ -95,7 +102,8 @@ def test_ctrl_c_on_both_sides(tmp_path):
         plant = subprocess.Popen([*CLI, "plant", "thesis-ch2", *SETS, "--controller",
                                   f"127.0.0.1:{port}", "--out", str(out), "--steps", "2000",
                                   "--controller-log", str(log)],
-                                 stdout=subprocess.PIPE, text=True, env=_env())
+                                 stdout=subprocess.PIPE, text=True, env=_env(),
+                                 preexec_fn=_as_from_a_terminal)
         assert "plant, 2000 steps" in plant.stdout.readline()
         time.sleep(1.5)
         plant.send_signal(signal.SIGINT)

@@ -146,6 +146,7 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
 
     monkeypatch.setattr(os, "fork", watched_fork)
     seen: dict[str, object] = {}
+    ours = signal.getsignal(signal.SIGINT)  # default, or ignored when pytest runs in background
 
     def look(info):
         if seen:
@@ -165,7 +166,7 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
     assert at_fork == [[], []]  # no thread started by this campaign existed at the forks
     assert "TMonitor" in seen["threads"]  # the bar's thread ran meanwhile (the check matters)
     assert len(seen["kids"]) == 2 and all(seen["ignored"])
-    assert seen["handler"] is signal.default_int_handler  # Ctrl-C still interrupts this one
+    assert seen["handler"] is ours  # the campaign leaves this process's handling of Ctrl-C
     assert seen["new_conns"] == set()
     assert seen["kid_conns"] <= before  # at most what they inherited; none listens
     assert not [c for c in seen["kid_conns"] if c[-1] == psutil.CONN_LISTEN]
@@ -243,7 +244,14 @@ def _start_cli(out: Path, *extra: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     return subprocess.Popen([sys.executable, "-m", "lossympc.cli", *args],
                             start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, env=env)  # fmt: skip
+                            stderr=subprocess.PIPE, env=env,
+                            preexec_fn=_as_from_a_terminal)  # fmt: skip
+
+
+def _as_from_a_terminal() -> None:
+    """The child's SIGINT as a command typed at a terminal has it (a shell running pytest in
+    the background, ``make test &``, would have it ignored for all its children)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_for_chunks(proc: subprocess.Popen, out: Path, n: int) -> None:

@@ -3,7 +3,9 @@
 The link is built into the plant on both paths (:mod:`lossympc.netloop.plant`), so the
 loop is two processes: ``lossympc serve`` (port chosen by the kernel, reported on its
 first output line) and ``lossympc plant`` against it, sharing a fresh random key through
-``LOSSYMPC_KEY``. When the plant is done the service gets SIGINT. Faults on request: the
+``LOSSYMPC_KEY``. When the plant is done the service gets SIGTERM (both commands take it as
+Ctrl-C; SIGINT would not reach a child that inherited it ignored, as everything started in
+the background by a shell does). Faults on request: the
 service killed (SIGKILL) ``--kill-controller-at`` seconds after the plant starts, and
 restarted on the same port ``--restart-after`` seconds later. The plant's summary is
 printed; ``DIR/network.json`` gets the fault events and the service's output.
@@ -63,7 +65,7 @@ class _Proc:
                 return m
         return None
 
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 15.0) -> int:
         if self.p.poll() is None:
             self.p.send_signal(sig)
             try:
@@ -156,9 +158,9 @@ def run_hil(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        rc_plant = plant.stop(signal.SIGINT, 60) if plant is not None else 2
+        rc_plant = plant.stop(signal.SIGTERM, 60) if plant is not None else 2
         for s in services:
-            s.stop(signal.SIGINT)
+            s.stop(signal.SIGTERM)
     errors = []
     if plant is not None:
         for line in plant.out:
