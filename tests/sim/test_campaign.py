@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import psutil
 import pytest
+from campaign_checks import group_alive
 
 from lossympc.cli import main
 from lossympc.sim.campaign import (
@@ -150,17 +151,6 @@ def test_interrupt_then_resume(tmp_path, problem, design):
     assert again.chunks_run == 0 and again.chunks_reused == 5
 
 
-def _group_alive(pgid: int) -> list[int]:
-    alive = []
-    for p in psutil.process_iter(["pid", "status"]):
-        try:
-            if os.getpgid(p.pid) == pgid and p.info["status"] != psutil.STATUS_ZOMBIE:
-                alive.append(p.pid)
-        except (ProcessLookupError, psutil.Error):
-            continue
-    return alive
-
-
 def test_killed_client_then_cli_resume(tmp_path, capsys, design):
     out = tmp_path / "run"
     args = ["simulate", "thesis-ch2", "--out", str(out), "--episodes", "60", "--seed", "9",
@@ -186,9 +176,9 @@ def test_killed_client_then_cli_resume(tmp_path, capsys, design):
         if proc.stderr:
             proc.stderr.close()
         deadline = time.monotonic() + 20
-        while _group_alive(proc.pid) and time.monotonic() < deadline:
+        while group_alive(proc.pid) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not _group_alive(proc.pid), "processes of the killed campaign survived"
+        assert not group_alive(proc.pid), "processes of the killed campaign survived"
     done = len(list((out / CHUNKS_DIR).glob("chunk-*.json")))
     assert 2 <= done < 30 and not (out / "episodes.nc").exists()
 

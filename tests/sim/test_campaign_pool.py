@@ -17,49 +17,38 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
 import psutil
 import pytest
+from campaign_checks import (
+    assert_same,
+    children,
+    coupled_problem,
+    group_alive,
+    tmp_files,
+    wait_gone,
+)
+from shared_scenarios import GAINS
 
 from lossympc.cli import main
 from lossympc.control.design import design_from_scenario
-from lossympc.models.lti import c2d_zoh, dlqr, dual_gain
-from lossympc.scenarios.build import scenario_from_arrays
 from lossympc.sim import campaign
 from lossympc.sim.campaign import (
     CHUNKS_DIR,
     LOCK_FILE,
     MANIFEST_FILE,
     CampaignError,
-    Problem,
     run_campaign,
 )
 from lossympc.sim.results import load_results
 
-TIMING = ("solve_time", "step_time")
 ROOT = Path(__file__).resolve().parents[2]
-GAINS = ("design.K=[[-5.0384, -5.1384]]", "design.L=[[-0.1134], [-0.0943]]")
 SETS = ("--set", GAINS[0], "--set", GAINS[1], "--set", "simulation.steps=150")
 LINUX = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
 
 @pytest.fixture(scope="module")
 def problem():
-    Ac = np.array([[0, 1, 0, 0], [0.5, -0.2, 0.3, 0], [0, 0, 0, 1], [0.2, 0, -1.0, -0.1]])
-    Bc = np.array([[0, 0], [1, 0], [0, 0], [0.3, 1]])
-    A, B = c2d_zoh(Ac, Bc, 0.1)
-    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
-    Q, R = np.eye(4), 0.1 * np.eye(2)
-    w, v = 1e-3 * np.ones(4), 1e-3 * np.ones(2)
-    link = {"model": "bounded", "tau": 1, "T": 1}
-    sc = scenario_from_arrays(
-        A, B, C, scheme="dropout-output-feedback", W=(-w, w), V=(-v, v),
-        X=(-3 * np.ones(4), 3 * np.ones(4)), U=(-5 * np.ones(2), 5 * np.ones(2)), Q=Q, R=R,
-        N=8, K=dlqr(A, B, Q, R)[0], L=dual_gain(A, C, np.eye(4), np.eye(2)),
-        sensor=link, actuator=link, x0=[0.3, 0, -0.2, 0], steps=25, disturbance="worst",
-    )  # fmt: skip
-    return Problem.from_scenario(sc)
+    return coupled_problem()
 
 
 @pytest.fixture(scope="module")
@@ -72,42 +61,6 @@ def reference(problem, design, tmp_path_factory):
     out = tmp_path_factory.mktemp("one") / "r"
     run_campaign(problem, design, out, 10, 4, chunk=3, workers=1)
     return load_results(out)
-
-
-def assert_same(a, b) -> None:
-    (ds_a, s_a), (ds_b, s_b) = a, b
-    assert sorted(ds_a.data_vars) == sorted(ds_b.data_vars)
-    for name in ds_a.data_vars:
-        if name not in TIMING:
-            np.testing.assert_array_equal(ds_a[name].values, ds_b[name].values, err_msg=name)
-    pd.testing.assert_frame_equal(s_a, s_b)
-
-
-def _children(pid: int | None = None) -> set[int]:
-    out = set()
-    for p in psutil.Process(pid).children(recursive=True):
-        try:
-            if p.status() != psutil.STATUS_ZOMBIE and "resource_tracker" not in " ".join(
-                p.cmdline()
-            ):
-                out.add(p.pid)
-        except psutil.Error:
-            continue
-    return out
-
-
-def _wait_gone(pids: set[int], seconds: float = 20) -> set[int]:
-    deadline = time.monotonic() + seconds
-    alive = set(pids)
-    while alive and time.monotonic() < deadline:
-        alive = {p for p in alive if psutil.pid_exists(p)
-                 and psutil.Process(p).status() != psutil.STATUS_ZOMBIE}  # fmt: skip
-        time.sleep(0.05)
-    return alive
-
-
-def _tmp_files(out: Path) -> list[str]:
-    return sorted(p.name for p in out.rglob("*") if p.name.endswith(".tmp"))
 
 
 def _sigint_ignored(pid: int) -> bool:
@@ -151,7 +104,7 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
     def look(info):
         if seen:
             return
-        kids = _children()
+        kids = children()
         seen["kids"] = kids
         seen["ignored"] = [_sigint_ignored(k) for k in kids]
         seen["kid_conns"] = set().union(*(_conns(k) for k in kids))
@@ -171,7 +124,7 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
     assert seen["kid_conns"] <= before  # at most what they inherited; none listens
     assert not [c for c in seen["kid_conns"] if c[-1] == psutil.CONN_LISTEN]
     assert_same(load_results(tmp_path / "p"), reference)
-    assert not _wait_gone(seen["kids"], 5), "children left running after the campaign"
+    assert not wait_gone(seen["kids"], 5), "children left running after the campaign"
 
 
 def _dying_at(start_at: int, monkeypatch) -> None:
@@ -193,15 +146,15 @@ def test_a_child_that_dies_is_one_clear_error_and_resume_finishes(
     tmp_path, problem, design, reference, monkeypatch
 ):
     out = tmp_path / "d"
-    before = _children()
+    before = children()
     _dying_at(6, monkeypatch)
     with pytest.raises(CampaignError) as info:
         run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
     msg = str(info.value)
     assert "\n" not in msg and "worker process died (exit status 7)" in msg, msg
     assert "finished so far are kept" in msg and "--resume" in msg
-    assert not _wait_gone(_children() - before), "pool processes left running"
-    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert not wait_gone(children() - before), "pool processes left running"
+    assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
     assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False
     assert not (out / "episodes.nc").exists()
     monkeypatch.undo()
@@ -225,17 +178,6 @@ def test_cli_a_dead_worker_is_exit_status_2_in_one_line(tmp_path, capsys, monkey
     assert main([*args, "--resume"]) == 0
     ds, _ = load_results(out)
     assert ds["episode"].values.tolist() == list(range(20))
-
-
-def _group_alive(pgid: int) -> list[int]:
-    alive = []
-    for p in psutil.process_iter(["pid", "status"]):
-        try:
-            if os.getpgid(p.pid) == pgid and p.info["status"] != psutil.STATUS_ZOMBIE:
-                alive.append(p.pid)
-        except (ProcessLookupError, psutil.Error):
-            continue
-    return alive
 
 
 def _start_cli(out: Path, *extra: str) -> subprocess.Popen:
@@ -280,10 +222,10 @@ def test_ctrl_c_on_the_process_group_stops_everything_and_resume_finishes(tmp_pa
     assert proc.returncode == 130, err
     assert "interrupted" in err and "--resume" in err and "Traceback" not in err, err
     deadline = time.monotonic() + 20
-    while _group_alive(proc.pid) and time.monotonic() < deadline:
+    while group_alive(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not _group_alive(proc.pid), "processes of the interrupted campaign survived"
-    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert not group_alive(proc.pid), "processes of the interrupted campaign survived"
+    assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
     done = len(list((out / CHUNKS_DIR).glob("chunk-*.json")))
     assert 2 <= done < 100
     code = main(["simulate", "thesis-ch2", "--out", str(out), "--resume", "--workers", "2",
@@ -302,16 +244,16 @@ def test_children_end_when_the_parent_is_killed_alone(tmp_path):
     proc = _start_cli(out)
     try:
         _wait_for_chunks(proc, out, 1)
-        kids = _children(proc.pid)
+        kids = children(proc.pid)
         assert len(kids) == 2
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
-        assert not _wait_gone(kids, 10), "children outlived their parent"
+        assert not wait_gone(kids, 10), "children outlived their parent"
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=30)
-        if _group_alive(proc.pid):
+        if group_alive(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.stderr.close()
 
@@ -325,15 +267,15 @@ def test_a_pool_that_cannot_start_is_one_clear_error(tmp_path, problem, design, 
         forks.append(1)
         return fork()
 
-    before = _children()
+    before = children()
     monkeypatch.setattr(os, "fork", second_fails)
     out = tmp_path / "f"
     with pytest.raises(CampaignError, match=r"could not start 2 worker processes \(.*"
                        r"Resource temporarily unavailable\); run in this process with "
                        r"--workers 1"):  # fmt: skip
         run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
-    assert not _wait_gone(_children() - before, 10), "the child that did start was left"
-    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert not wait_gone(children() - before, 10), "the child that did start was left"
+    assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
     assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False
 
 

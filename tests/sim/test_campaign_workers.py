@@ -11,47 +11,26 @@ import functools
 import json
 import operator
 import os
-import time
 
-import numpy as np
 import pandas as pd
-import psutil
 import pytest
+from campaign_checks import assert_same, children, coupled_problem, tmp_files, wait_gone
 
 from lossympc.control.design import design_from_scenario
-from lossympc.models.lti import c2d_zoh, dlqr, dual_gain, spectral_radius
-from lossympc.scenarios.build import scenario_from_arrays
 from lossympc.sim import campaign
 from lossympc.sim.campaign import (
     CHUNKS_DIR,
     LOCK_FILE,
     MANIFEST_FILE,
     CampaignError,
-    Problem,
     run_campaign,
 )
 from lossympc.sim.results import load_results
 
-TIMING = ("solve_time", "step_time")
-
 
 @pytest.fixture(scope="module")
 def problem():
-    Ac = np.array([[0, 1, 0, 0], [0.5, -0.2, 0.3, 0], [0, 0, 0, 1], [0.2, 0, -1.0, -0.1]])
-    Bc = np.array([[0, 0], [1, 0], [0, 0], [0.3, 1]])
-    A, B = c2d_zoh(Ac, Bc, 0.1)
-    assert spectral_radius(A) > 1
-    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
-    Q, R = np.eye(4), 0.1 * np.eye(2)
-    w, v = 1e-3 * np.ones(4), 1e-3 * np.ones(2)
-    link = {"model": "bounded", "tau": 1, "T": 1}
-    sc = scenario_from_arrays(
-        A, B, C, scheme="dropout-output-feedback", W=(-w, w), V=(-v, v),
-        X=(-3 * np.ones(4), 3 * np.ones(4)), U=(-5 * np.ones(2), 5 * np.ones(2)), Q=Q, R=R,
-        N=8, K=dlqr(A, B, Q, R)[0], L=dual_gain(A, C, np.eye(4), np.eye(2)),
-        sensor=link, actuator=link, x0=[0.3, 0, -0.2, 0], steps=25, disturbance="worst",
-    )  # fmt: skip
-    return Problem.from_scenario(sc)
+    return coupled_problem()
 
 
 @pytest.fixture(scope="module")
@@ -65,19 +44,6 @@ def reference(problem, design, tmp_path_factory):
     res = run_campaign(problem, design, out, 10, 4, chunk=3, workers=1)
     assert res.where == "in this process"
     return load_results(out)
-
-
-def assert_same(a, b) -> None:
-    (ds_a, s_a), (ds_b, s_b) = a, b
-    assert sorted(ds_a.data_vars) == sorted(ds_b.data_vars)
-    for name in ds_a.data_vars:
-        if name not in TIMING:
-            np.testing.assert_array_equal(ds_a[name].values, ds_b[name].values, err_msg=name)
-    pd.testing.assert_frame_equal(s_a, s_b)
-
-
-def _tmp_files(out):
-    return sorted(p.name for p in out.rglob("*") if p.name.endswith(".tmp"))
 
 
 def _note_pid(path, what):
@@ -122,7 +88,7 @@ def test_a_truncated_chunk_written_by_a_worker_is_rerun_on_resume(tmp_path, prob
 
     with pytest.raises(KeyboardInterrupt):
         run_campaign(problem, design, out, 10, 4, chunk=3, workers=2, on_chunk=stop)
-    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
     records = sorted((out / CHUNKS_DIR).glob("chunk-*.json"))
     assert len(records) >= 2
     victim = out / CHUNKS_DIR / records[0].name.replace(".json", ".npz")
@@ -135,36 +101,26 @@ def test_a_truncated_chunk_written_by_a_worker_is_rerun_on_resume(tmp_path, prob
     assert_same(load_results(out), reference)
 
 
-def _children() -> set[int]:
-    return {p.pid for p in psutil.Process().children(recursive=True)
-            if p.status() != psutil.STATUS_ZOMBIE
-            and "resource_tracker" not in " ".join(p.cmdline())}  # fmt: skip
-
-
 def test_an_error_in_the_workers_leaves_nothing_half_written(tmp_path, problem, design):
     out = tmp_path / "e"
-    before = _children()
+    before = children()
     broken = functools.partial(operator.truediv, 1, 0)  # called as factory(scenario, design)
     with pytest.raises(TypeError):
         run_campaign(problem, design, out, 10, 4, chunk=3, workers=2,
                      controller_factory=broken, check_x0=False)  # fmt: skip
-    assert _tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
     assert not (out / "episodes.nc").exists() and not (out / "summary.parquet").exists()
     assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False  # resumable
-    deadline = time.monotonic() + 20
-    while _children() - before and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not _children() - before, "cluster processes left running"
+    assert not wait_gone(children() - before), "pool processes left running"
 
 
-def test_a_record_other_than_the_workers_is_refused(tmp_path, problem, design):
+def test_a_stored_chunk_loads_for_its_campaign_only(tmp_path, problem, design):
     runner = campaign._ChunkRunner(problem.scenario, design, None)
-    record = campaign._store_chunk(tmp_path, 0, 0, 2, runner(4, 0, 2), "c" * 32)
-    arrays, summary = campaign._load_chunk(tmp_path, 0, 0, 2, "c" * 32, record)
+    campaign._store_chunk(tmp_path, 0, 0, 2, runner(4, 0, 2), "c" * 32)
+    arrays, summary = campaign._load_chunk(tmp_path, 0, 0, 2, "c" * 32)
     assert summary["episode"].tolist() == [0, 1] and arrays["x"].shape[0] == 2
-    other = {**record, "npz_sha256": "0" * 64}  # another writer's record replaced this one
-    with pytest.raises(CampaignError, match="overwritten"):
-        campaign._load_chunk(tmp_path, 0, 0, 2, "c" * 32, other)
+    with pytest.raises(CampaignError, match="another campaign"):
+        campaign._load_chunk(tmp_path, 0, 0, 2, "d" * 32)
 
 
 def test_the_limit_set_is_computed_once_per_design(problem, design, monkeypatch):

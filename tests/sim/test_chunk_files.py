@@ -38,11 +38,11 @@ def _chunk(start: int, stop: int, status: str = "solved") -> tuple[dict, pd.Data
 
 def test_string_arrays_round_trip_as_bytes(tmp_path):
     arrays, summary = _chunk(4, 9)
-    record = campaign._store_chunk(tmp_path, 1, 4, 9, (arrays, summary), CID)
+    campaign._store_chunk(tmp_path, 1, 4, 9, (arrays, summary), CID)
     with np.load(tmp_path / "chunk-000001.npz") as z:
         assert z["u_source"].dtype == np.dtype("S8") and z["status"].dtype == np.dtype("S6")
         assert z["x"].dtype == np.float64 and z["feasible"].dtype == bool
-    got, got_summary = campaign._load_chunk(tmp_path, 1, 4, 9, CID, record)
+    got, got_summary = campaign._load_chunk(tmp_path, 1, 4, 9, CID)
     assert set(got) == set(arrays)
     for k, v in arrays.items():
         assert got[k].dtype == v.dtype, k
@@ -52,10 +52,10 @@ def test_string_arrays_round_trip_as_bytes(tmp_path):
 
 def test_non_ascii_strings_stay_unicode(tmp_path):
     arrays, summary = _chunk(0, 3, status="résolu")
-    record = campaign._store_chunk(tmp_path, 0, 0, 3, (arrays, summary), CID)
+    campaign._store_chunk(tmp_path, 0, 0, 3, (arrays, summary), CID)
     with np.load(tmp_path / "chunk-000000.npz") as z:
         assert z["status"].dtype.kind == "U" and z["u_source"].dtype.kind == "S"
-    got, _ = campaign._load_chunk(tmp_path, 0, 0, 3, CID, record)
+    got, _ = campaign._load_chunk(tmp_path, 0, 0, 3, CID)
     assert got["status"].tolist() == arrays["status"].tolist()
 
 
@@ -81,14 +81,14 @@ def test_a_chunk_of_the_unicode_writer_still_loads(tmp_path):
 
 def test_a_changed_byte_is_refused(tmp_path):
     arrays, summary = _chunk(0, 2)
-    record = campaign._store_chunk(tmp_path, 0, 0, 2, (arrays, summary), CID)
+    campaign._store_chunk(tmp_path, 0, 0, 2, (arrays, summary), CID)
     path = tmp_path / "chunk-000000.npz"
     blob = bytearray(path.read_bytes())
     i = blob.index(b"terminal")
     blob[i] = ord("T")
     path.write_bytes(bytes(blob))
     with pytest.raises(CampaignError, match="fails its checksum"):
-        campaign._load_chunk(tmp_path, 0, 0, 2, CID, record)
+        campaign._load_chunk(tmp_path, 0, 0, 2, CID)
 
 
 def test_ascii_casts():

@@ -621,13 +621,13 @@ def _run_on_pool(
     pool: _LocalPool,
     seed: int,
     todo: Sequence[tuple[int, int, int]],
-    accept: Callable[[int, int, int, Any], None],
+    done: dict[int, Any],
     tick: Callable[[int, int, int], None],
     chunk_dir: Path | None,
     campaign_id: str,
 ) -> None:
     """Run the chunks ``todo`` on ``pool``; each returned result (arrays, summary rows; the
-    child stored them in ``chunk_dir`` first, if given) goes to ``accept``, then ``tick``.
+    child stored them in ``chunk_dir`` first, if given) goes to ``done[j]``, then ``tick``.
     A child that dies is a :class:`CampaignError` (the chunks stored so far stay:
     ``--resume`` continues)."""
     from concurrent.futures import as_completed
@@ -642,7 +642,7 @@ def _run_on_pool(
         for fut in as_completed(futures):
             j, start, stop = futures[fut]
             result = fut.result()
-            accept(j, start, stop, result)
+            done[j] = result
             tick(j, start, stop)
     except BrokenProcessPool:
         # the pool can notice a dead child (its pipe closed) a moment before the kernel has
@@ -906,12 +906,10 @@ def _plan(workers: int | None, scheduler: str | None, client: Any, episodes: int
 
 
 def _verified_chunk(
-    folder: Path, j: int, start: int, stop: int, campaign_id: str,
-    expected: Mapping[str, Any] | None = None,
+    folder: Path, j: int, start: int, stop: int, campaign_id: str
 ) -> tuple[bytes, bytes] | str:
     """The chunk's ``.npz`` and ``.parquet`` bytes if its record (``.json``) names this
-    campaign and these episodes (and, given ``expected``, holds its checksums) and both
-    files match their checksums; else why not."""
+    campaign and these episodes and both files match their checksums; else why not."""
     record_path = _chunk_path(folder, j, ".json")
     npz, pq = _chunk_path(folder, j, ".npz"), _chunk_path(folder, j, ".parquet")
     if not os.path.lexists(record_path):
@@ -927,10 +925,6 @@ def _verified_chunk(
         return f"belongs to another campaign ({record.get('campaign_id')!r})"
     if (record.get("chunk"), record.get("start"), record.get("stop")) != (j, start, stop):
         return "records other episodes"
-    if expected is not None and any(
-        record.get(k) != expected.get(k) for k in ("npz_sha256", "parquet_sha256")
-    ):
-        return "has a record other than the one its worker wrote (overwritten?)"
     data = []
     for path, key in ((npz, "npz_sha256"), (pq, "parquet_sha256")):
         try:
@@ -959,13 +953,11 @@ def _parse_chunk(npz: bytes, pq: bytes) -> tuple[dict, Any]:
 
 
 def _load_chunk(
-    folder: Path, j: int, start: int, stop: int, campaign_id: str,
-    record: Mapping[str, Any] | None = None,
+    folder: Path, j: int, start: int, stop: int, campaign_id: str
 ) -> tuple[dict, Any]:
-    """A stored chunk (by an earlier run), read and verified (merged from
-    verified bytes only); ``record``: the checksums the writer reported, which the record on
-    disk must repeat."""
-    got = _verified_chunk(folder, j, start, stop, campaign_id, record)
+    """A chunk stored by an earlier run, read and verified (merged from verified bytes
+    only)."""
+    got = _verified_chunk(folder, j, start, stop, campaign_id)
     name = _chunk_path(folder, j, ".npz")
     if isinstance(got, str):
         raise CampaignError(
@@ -1384,13 +1376,10 @@ def _run_campaign(
                 # the children store their chunks themselves (the checkpoint) and return
                 # the arrays: merged from memory, as in this process; the files are read
                 # and verified only by a later --resume
-                def accept(j: int, start: int, stop: int, got: Any) -> None:
-                    done[j] = got
-
                 def tick(j: int, start: int, stop: int) -> None:
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
 
-                _run_on_pool(pool, seed, todo, accept, tick, chunk_dir if checkpoint else None,
+                _run_on_pool(pool, seed, todo, done, tick, chunk_dir if checkpoint else None,
                              campaign_id)  # fmt: skip
                 pool.close()  # the children exit (and are reaped) before the merge
             elif dask_client is None:
