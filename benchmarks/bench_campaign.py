@@ -8,7 +8,11 @@ Every figure below is given as episodes/s and as a fraction of the limit measure
 same process, with the 1-minute load average beside it (the machine is shared).
 
 1. ``loop``: the bare episode loop, ``EpisodeRunner.run_many`` over ``--loop-episodes``
-   episodes, ``--repeats`` times (median and range).
+   episodes, ``--repeats`` times (median and range), the compiled loop
+   (:mod:`lossympc.sim.compiled_loop`) and the Python loop interleaved, each against the
+   limit of its own controller step (the compiled controller step is about 5x shorter, so
+   its limit is 5x higher), and the compiled loop against the Python controller's limit;
+   the two loops' records are compared on every repeat.
 2. ``cli``: ``lossympc simulate SCENARIO --episodes N --workers 1`` as a user runs it, one
    process, start-up included (Python, imports, scenario, design, episodes, merge, files);
    first with an empty design cache (the design is computed and stored), then again (the
@@ -58,33 +62,66 @@ def limit_of(step_time: np.ndarray, steps: int) -> float:
     return 1.0 / (float(np.median(step_time)) * steps)
 
 
-def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[str, Any]:
-    runner = EpisodeRunner(problem.scenario, design)
-    runner.run_many(0, range(50))  # warm up
-    rates, fracs, limits, loads, cpu_rates = [], [], [], [], []
-    for r in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        arrays = runner.run_many(r, range(episodes))
-        rate = episodes / (time.perf_counter() - t0)
-        cpu_rates.append(episodes / (time.process_time() - c0))
-        lim = limit_of(arrays["step_time"], runner.steps)
-        rates.append(rate), limits.append(lim), fracs.append(rate / lim), loads.append(load())
-    res = {
-        "episodes": episodes, "repeats": repeats,
+def _loop_figures(rates, cpu_rates, limits, fracs, steps) -> dict[str, Any]:
+    return {
         "episodes_per_s": float(np.median(rates)), "episodes_per_s_range": [min(rates), max(rates)],
         "limit_per_s": float(np.median(limits)),
-        "median_step_us": 1e6 / (float(np.median(limits)) * runner.steps),
+        "median_step_us": 1e6 / (float(np.median(limits)) * steps),
         "fraction_of_limit": float(np.median(fracs)), "fraction_range": [min(fracs), max(fracs)],
-        "load_average": loads,
         # per second of this process's CPU time: what an idle core gives, about
         "episodes_per_cpu_s": float(np.median(cpu_rates)),
         "cpu_fraction_of_limit": float(np.median(cpu_rates)) / float(np.median(limits)),
     }  # fmt: skip
-    print(f"loop: {res['episodes_per_s']:.0f} episodes/s, limit {res['limit_per_s']:.0f}/s "
-          f"(median step {res['median_step_us']:.2f} us), {res['fraction_of_limit']:.1%} of it "
-          f"(range {min(fracs):.1%}-{max(fracs):.1%}); per CPU second "
-          f"{res['episodes_per_cpu_s']:.0f}/s "
-          f"= {res['cpu_fraction_of_limit']:.1%}; load {loads}", flush=True)
+
+
+def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[str, Any]:
+    """The compiled loop (``LOSSYMPC_ENGINE=auto``) and the Python loop (``python``),
+    interleaved (A, B, B, A, ...), each against the limit of its own controller step; the
+    two loops' records compared (timings aside) on every repeat."""
+    engines = ("auto", "python")
+    runners, got = {}, {e: ([], [], [], []) for e in engines}
+    before = os.environ.get("LOSSYMPC_ENGINE")
+    identical = True
+    try:
+        for e in engines:
+            os.environ["LOSSYMPC_ENGINE"] = e
+            runners[e] = EpisodeRunner(problem.scenario, design)
+            runners[e].run_many(0, range(50))  # warm up (compiles or loads the kernel)
+        loads = []
+        for r in range(repeats):
+            arrays = {}
+            for e in engines if r % 2 == 0 else engines[::-1]:
+                os.environ["LOSSYMPC_ENGINE"] = e
+                t0, c0 = time.perf_counter(), time.process_time()
+                arrays[e] = runners[e].run_many(r, range(episodes))
+                rate = episodes / (time.perf_counter() - t0)
+                rates, cpu_rates, limits, fracs = got[e]
+                cpu_rates.append(episodes / (time.process_time() - c0))
+                lim = limit_of(arrays[e]["step_time"], runners[e].steps)
+                rates.append(rate), limits.append(lim), fracs.append(rate / lim)
+            loads.append(load())
+            identical = identical and all(
+                np.array_equal(arrays["auto"][k], v) for k, v in arrays["python"].items()
+                if k not in ("solve_time", "step_time"))  # fmt: skip
+    finally:
+        if before is None:
+            os.environ.pop("LOSSYMPC_ENGINE", None)
+        else:
+            os.environ["LOSSYMPC_ENGINE"] = before
+    steps = runners["auto"].steps
+    comp = _loop_figures(*got["auto"], steps)
+    py = _loop_figures(*got["python"], steps)
+    res = {"episodes": episodes, "repeats": repeats, "engine": runners["auto"].engine, **comp,
+           "python_loop": py, "load_average": loads, "records_identical": identical,
+           "fraction_of_python_limit": comp["episodes_per_s"] / py["limit_per_s"]}  # fmt: skip
+    for label, f in (("compiled loop", comp), ("python loop", py)):
+        print(f"{label}: {f['episodes_per_s']:.0f} episodes/s, limit {f['limit_per_s']:.0f}/s "
+              f"(median step {f['median_step_us']:.2f} us), {f['fraction_of_limit']:.1%} of it "
+              f"(range {f['fraction_range'][0]:.1%}-{f['fraction_range'][1]:.1%}); per CPU "
+              f"second {f['episodes_per_cpu_s']:.0f}/s = {f['cpu_fraction_of_limit']:.1%}",
+              flush=True)  # fmt: skip
+    print(f"compiled loop / the Python controller's limit: {res['fraction_of_python_limit']:.1%};"
+          f" records identical: {identical}; engine {res['engine']}; load {loads}", flush=True)
     return res
 
 

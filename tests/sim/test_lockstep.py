@@ -23,6 +23,14 @@ from lossympc.sim.linear import _VECTOR_LANES, STREAMS, EpisodeRunner
 TIMINGS = ("solve_time", "step_time")
 
 
+@pytest.fixture(autouse=True)
+def _python_loop(monkeypatch):
+    """These tests are about the Python loop's lanes (lock-step, array and row-by-row
+    arithmetic); the compiled loop, which runs episodes one after another, is compared with
+    the same reference in test_compiled_loop.py."""
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "python")
+
+
 def affine(M1, a, M2, b, c):
     """``M1 a + M2 b + c``, each product rounded, added left to right (Python floats)."""
     out = []

@@ -277,6 +277,8 @@ class EpisodeRunner:
         self.sensor_map = AffineMap(self.C)
         self._scratches: dict[tuple[int, int], _Scratch] = {}
         self._draw_scratch: dict[tuple[int, int], _Draws] = {}
+        self._compiled: dict[tuple[int, str], Any] = {}
+        self._engine = ""
 
     def run(self, seed: int, episode: int, steps: int | None = None) -> dict[str, Any]:
         """Simulate one episode; returns the recorded arrays (see the module docstring)."""
@@ -317,9 +319,15 @@ class EpisodeRunner:
             "solve_time": np.empty((E, steps)),
             "step_time": np.empty((E, steps)),
         }
-        lanes = self._grow_lanes(E, steps)
-        L = len(lanes)
-        sc = self._scratch(steps, L)
+        # the compiled loop runs the episodes one after another on one lane; the Python
+        # loop in lock-step on several
+        loop = self._compiled_loop(self._lanes[:1]) if E else None
+        if loop is None:
+            lanes = self._grow_lanes(E, steps)
+            L = len(lanes)
+            sc = self._scratch(steps, L)
+        else:
+            lanes, L = self._lanes[:1], 1
         self._streams.prepare(seed, eps)
         sources: list[np.ndarray] = []
         statuses: list[np.ndarray] = []
@@ -331,6 +339,11 @@ class EpisodeRunner:
             draws = self._draws(g0, g, steps)
             out["y_received"][g0 : g0 + g] = draws.s_ok[:g]
             out["u_received"][g0 : g0 + g] = draws.a_ok[:g]
+            if loop is not None:
+                src, st = loop.block(out, g0, g, draws, 0, steps)
+                sources.append(src)
+                statuses.append(st)
+                continue
             for b0 in range(0, g, L):
                 b = min(L, g - b0)
                 src, st = self._block(out, g0 + b0, lanes[:b], sc, draws, b0)
@@ -372,6 +385,24 @@ class EpisodeRunner:
                 )
             self._lanes.append(_Lane(ctrl, ctrl.make_buffer()))
         return self._lanes[: max(min(len(self._lanes), episodes, cap), 1)]
+
+    @property
+    def engine(self) -> str:
+        """The loop the last :meth:`run_many` call ran: ``"compiled"``
+        (:mod:`lossympc.sim.compiled_loop`, the same bits) or ``"python"`` (:meth:`_block`);
+        ``""`` before the first call."""
+        return self._engine
+
+    def _compiled_loop(self, lanes: list[_Lane]) -> Any:
+        """The compiled loop of these lanes (built once per lane count), or None."""
+        from lossympc.sim import compiled_loop
+
+        key = (len(lanes), compiled_loop.engine_choice())
+        if key not in self._compiled:
+            self._compiled[key] = compiled_loop.build(self, lanes)
+        loop = self._compiled[key]
+        self._engine = "python" if loop is None else "compiled"
+        return loop
 
     def _scratch(self, steps: int, lanes: int) -> _Scratch:
         sc = self._scratches.get((steps, lanes))

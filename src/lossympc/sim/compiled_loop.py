@@ -1,0 +1,289 @@
+"""The episode loop compiled with Numba: same arithmetic, same bits (issue 11).
+
+:meth:`lossympc.sim.linear.EpisodeRunner._block` runs each lane's controller, actuator
+buffer and records with a few dozen interpreted operations per lane and step (about 4 µs
+per step outside the controller on thesis-ch2, ``benchmarks/profile_loop.py``, and 3-4 µs
+inside it). This module runs the same loop as one compiled function per group of episodes,
+one episode after another on one controller's workspace: the observer (2.6), the QP's
+parameter map, DAQP's C solver (the same ``daqp_update_ldp`` / ``daqp_solve`` calls on the
+same workspace as :class:`~lossympc.control.daqp_direct.DirectDAQP`), the plan bookkeeping
+of :class:`~lossympc.control.controllers.MPCController`, the actuator buffer (2.25) of
+:class:`~lossympc.network.buffer.ActuatorBuffer`, the plant and the sensors
+(:mod:`lossympc.sim.affine`'s fixed order) and every record.
+
+Same bits. Every matrix-vector product the Python objects compute with ``ndarray.dot`` is
+computed here by the same routine of NumPy's own BLAS, chosen by NumPy's rule (``gemv``
+for a matrix, ``ddot`` for a single row, a product for a single column); the plant and
+sensor sums are written out in :mod:`lossympc.sim.affine`'s order, with no fused
+multiply-add; DAQP is the same library on the same workspace. :func:`build` checks each
+product on the runner's own matrices against NumPy before it returns a kernel, and the
+tests compare both loops bit for bit, and with an independent plain loop, on cases that
+reach every branch (``tests/sim/test_compiled_loop.py``). Only the timings
+(``solve_time``, ``step_time``, read with ``clock_gettime`` as ``time.perf_counter``
+does) differ.
+
+Scope. :func:`build` returns None, and the runner keeps the Python loop, unless Numba
+imports, the runner built its controllers with the default factory, they are the four
+schemes of :mod:`lossympc.control.controllers` with DAQP through its C API, the buffers
+are plain :class:`~lossympc.network.buffer.ActuatorBuffer`, NumPy's BLAS routines are
+found and agree with NumPy, and ``LOSSYMPC_ENGINE`` is not ``python``. The zonotope tube
+controller, OSQP, custom factories and a runner given one ``controller`` keep the Python
+loop (:attr:`~lossympc.sim.linear.EpisodeRunner.engine` says which ran).
+
+C calls. The solver, BLAS and clock are called through their addresses, passed to the
+compiled function as integers (a pointer argument is an integer register on the x86-64
+and AArch64 C ABIs): no address is baked into the machine code, so Numba caches it on disk
+(``cache=True``, next to this file or in Numba's user cache) and a later process loads it
+(about 0.2 s, plus 0.25 s to import Numba) instead of compiling it (7-12 s, once).
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import glob
+import math
+import os
+from functools import cache
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CompiledLoop", "build", "engine_choice"]
+
+#: ``applied``'s and the records' code per buffer source, as ``Source`` lists them.
+NEW, BUFFER, TERMINAL, ZERO, NONE = range(5)
+#: Status code of a theta-only constraint broken (DAQP's exit flags are small integers).
+_THETA_CODE = 1 << 20
+#: Kernel return codes.
+_OK, _NONFINITE = 0, 1
+
+
+def engine_choice() -> str:
+    """``LOSSYMPC_ENGINE``: ``auto`` (default: compiled where :func:`build` can) or
+    ``python`` (always the interpreted loop)."""
+    value = os.environ.get("LOSSYMPC_ENGINE", "auto").strip().lower() or "auto"
+    return value if value in ("auto", "python") else "auto"
+
+
+@cache
+def _numba() -> Any:
+    """The compiled pieces, built on first use (None where Numba or BLAS is missing)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return None
+    blas = _numpy_blas()
+    if blas is None:
+        return None
+    from lossympc.control import daqp_direct
+    from lossympc.sim import _compiled_kernel as kernel
+
+    loaded = daqp_direct._library()
+    if loaded is None:
+        return None
+    lib = loaded[0]
+    daqp = tuple(C.cast(lib[name], C.c_void_p).value for name in ("daqp_update_ldp", "daqp_solve"))
+    libc = C.CDLL(None)
+    clock = C.cast(libc.clock_gettime, C.c_void_p).value
+    return kernel, daqp + blas + (clock,)
+
+
+def _numpy_blas() -> tuple[int, int] | None:
+    """Addresses of ``cblas_dgemv`` and ``cblas_ddot`` (64-bit integer interface) in
+    the BLAS that NumPy itself loaded, or None where they are not found."""
+    here = os.path.dirname(np.__file__)
+    names = [("scipy_cblas_dgemv64_", "scipy_cblas_ddot64_"), ("cblas_dgemv64_", "cblas_ddot64_")]
+    for path in sorted(glob.glob(os.path.join(here, os.pardir, "numpy.libs", "*openblas*.so*"))):
+        try:
+            lib = C.CDLL(path)
+        except OSError:
+            continue
+        for gemv, ddot in names:
+            if hasattr(lib, gemv) and hasattr(lib, ddot):
+                return (C.cast(getattr(lib, gemv), C.c_void_p).value,
+                        C.cast(getattr(lib, ddot), C.c_void_p).value)  # fmt: skip
+    return None
+
+
+class CompiledLoop:
+    """The compiled form of an :class:`~lossympc.sim.linear.EpisodeRunner`'s lanes.
+
+    Holds the matrices shared by the lanes (every lane's controller is built from the same
+    design by the same factory: :func:`build` checks they are equal) and, per lane, the
+    addresses of its DAQP workspace and the controller and buffer state the Python objects
+    would hold (those objects are not used, nor changed, by a compiled block).
+    """
+
+    def __init__(self, runner: Any, lanes: list[Any], parts: Any) -> None:
+        self._kernel, self._fns = parts
+        ctrl = lanes[0].ctrl
+        qp = ctrl.mpc.qp
+        n, m, N = ctrl.n, ctrl.m, ctrl.N
+        nz = qp.n_z
+        of = ctrl.output_feedback
+        ny = ctrl.observer.C.shape[0] if of else 0
+        self.n, self.m, self.N, self.nz, self.ny = n, m, N, nz, ny
+        # the QP's parameter map: t = Mt1 [x̂ | 1]; t[:nd] -> vec[dep]; then the checks, aux
+        nd = sum(src.size for _dst, src in qp._runs)
+        base = qp._vec.ctypes.data
+        dep = np.concatenate([(dst.ctypes.data - base) // 8 + np.arange(dst.size)
+                              for dst, _src in qp._runs]) if qp._runs else np.zeros(0)  # fmt: skip
+        self.Mt1 = qp._Mt1
+        self.dep = dep.astype(np.int64)
+        mk = qp._chk.size if qp._has_chk else 0
+        na = ctrl._aux.size if ctrl._has_aux else 0
+        lo = (ctrl._cand.aux_dst.ctypes.data - ctrl._cand.rest.ctypes.data) // 8
+        self.ints = np.array(
+            [n, m, N, nz, ny, ctrl._nx0, int(of), int(ctrl._Et_rows is not None), nd, mk, na,
+             lo, int(qp._no_warm), int(lanes[0].buffer._zero_on_loss), ctrl._cand.post.size,
+             qp._vec.size, (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,
+             (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0],
+            dtype=np.int64,
+        )  # fmt: skip
+        d = qp._direct
+        self.masks = np.array([d.warm_args[0].value, d.cold_args[0].value], dtype=np.int32)
+        self.eps = float(qp.eps)
+        self.W = ctrl._W
+        self.Ez = np.ascontiguousarray(np.stack(ctrl._Ez_rows))
+        self.Et = (np.ascontiguousarray(np.stack(ctrl._Et_rows)) if ctrl._Et_rows is not None
+                   else np.zeros((0, n, n)))  # fmt: skip
+        self.Mrecv = ctrl._M_recv if of else np.zeros((0, 0))
+        self.Mlost = ctrl._M_lost
+        self.PhiK = np.ascontiguousarray(ctrl.Phi_K)
+        buf = lanes[0].buffer
+        self.bufK = np.ascontiguousarray(buf.K)
+        self.bufPhi = np.ascontiguousarray(buf.Phi_K)
+        self.A, self.B = np.ascontiguousarray(runner.A), np.ascontiguousarray(runner.B)
+        self.C = np.ascontiguousarray(runner.C) if of else np.zeros((0, n))
+        self.xhat0 = np.ascontiguousarray(runner.xhat0, dtype=float)
+        self.x0 = np.ascontiguousarray(runner.x0, dtype=float)
+        self.fns = np.array(self._fns, dtype=np.int64)  # update, solve, gemv, ddot, clock
+        L = len(lanes)
+        self.lanes = list(lanes)
+        self.addr = np.array(
+            [[ln.ctrl.mpc.qp._vec.ctypes.data, ln.ctrl.mpc.qp._direct.x.ctypes.data,
+              C.addressof(ln.ctrl.mpc.qp._direct._res),
+              C.addressof(ln.ctrl.mpc.qp._direct._work),
+              C.addressof(ln.ctrl.mpc.qp._direct._prob)] for ln in lanes],
+            dtype=np.int64,
+        )  # fmt: skip
+        P = ctrl._cand.post.size
+        self.est = np.zeros((L, 2, n + 1 + m + ny))
+        self.est[:, :, n] = 1.0
+        self.post = np.zeros((L, 2, P))
+        self.theta = np.zeros((L, 2, n))
+        self.xbar = np.zeros((L, n))
+        self.bstore = np.zeros((L, N * m + m + n))
+        self.bx = np.zeros((L, n))
+        self.state = np.zeros((L, 8), dtype=np.int64)  # vi, ci, pending, y_ok, cand_ok,
+        self.state[:, 1] = 0  # plan_valid, p, bp (see the kernel); ci: the candidate slot
+        self.t = np.zeros(self.Mt1.shape[0])
+        self.tmp = np.zeros((4, max(n, m)))
+
+    def block(self, out: dict[str, np.ndarray], start: int, b: int, draws: Any, d0: int,
+              steps: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Episodes ``start..start+b-1`` of ``out`` (rows), with the draws rows
+        ``d0..d0+b-1``, one after another on the lanes in turn; returns ``(u_source,
+        status)`` as the Python loop does."""
+        rows = slice(start, start + b)
+        dr = slice(d0, d0 + b)
+        arrays = [out[k][rows] for k in _RECORDS] + [draws.w[dr], draws.v[dr]]
+        if not all(a.flags.c_contiguous and a.dtype == np.float64 for a in arrays):
+            raise ValueError("the compiled loop needs C-contiguous float64 records and draws")
+        src = np.empty((b, steps), dtype=np.int8)
+        status = np.empty((b, steps), dtype=np.int64)
+        err = np.zeros(2, dtype=np.int64)
+        code = self._kernel.run_block(
+            self.ints, self.masks, self.eps, self.fns, self.addr, self.Mt1, self.dep,
+            self.W, self.Ez, self.Et, self.Mrecv, self.Mlost, self.PhiK, self.bufK,
+            self.bufPhi, self.A, self.B, self.C, self.x0, self.xhat0,
+            self.est, self.post, self.theta, self.xbar, self.bstore, self.bx, self.state,
+            self.t, self.tmp,
+            draws.s_ok[dr], draws.a_ok[dr], draws.w[dr], draws.v[dr],
+            out["x"][rows], out["x_final"][rows], out["xhat"][rows], out["xhat_final"][rows],
+            out["xbar"][rows], out["u"][rows], out["y"][rows], out["feasible"][rows],
+            out["solve_time"][rows], out["step_time"][rows], src, status, err,
+        )  # fmt: skip
+        if code == _NONFINITE:
+            from lossympc.control.qp import ControlError
+
+            raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
+        return _SOURCE_NAMES[src], _status_names(status)
+
+
+def _status_names(codes: np.ndarray) -> np.ndarray:
+    """The status strings of the Python loop for the kernel's codes."""
+    from lossympc.control.qp import _STATUS_THETA, DAQP_STATUS
+
+    uniq, inv = np.unique(codes, return_inverse=True)
+    names = [_STATUS_THETA if c == _THETA_CODE
+             else DAQP_STATUS.get(int(c), f"daqp_exitflag_{int(c)}") for c in uniq]  # fmt: skip
+    return np.array(names, dtype=str)[inv.reshape(codes.shape)]
+
+
+#: the float records the kernel addresses by pointer (it needs them C-contiguous)
+_RECORDS = ("x", "x_final", "xhat", "xhat_final", "xbar", "u", "y")
+_SOURCE_NAMES = np.array(["new", "buffer", "terminal", "zero", "none"], dtype="<U8")
+
+
+def build(runner: Any, lanes: list[Any]) -> CompiledLoop | None:
+    """A :class:`CompiledLoop` for ``lanes`` of ``runner``, or None where the Python loop
+    must run (see the module docstring)."""
+    if engine_choice() == "python" or not lanes:
+        return None
+    from lossympc.control.controllers import CONTROLLERS, make_controller
+    from lossympc.network.buffer import ActuatorBuffer
+
+    if runner._factory is not make_controller:
+        return None
+    kinds = tuple(CONTROLLERS.values())
+    first = lanes[0].ctrl
+    for ln in lanes:
+        c = ln.ctrl
+        if type(c) not in kinds or type(c) is not type(first):
+            return None
+        if type(ln.buffer) is not ActuatorBuffer:
+            return None
+        qp = c.mpc.qp
+        direct = getattr(qp, "_direct", None)
+        if direct is None or qp.solve_affine_into != qp._solve_affine_direct_into:
+            return None
+        if not _same_matrices(first, c) or ln.buffer.horizon != c.N:
+            return None
+    parts = _numba()
+    if parts is None:
+        return None
+    loop = CompiledLoop(runner, lanes, parts)
+    return loop if _products_agree(loop) else None
+
+
+def _same_matrices(a: Any, b: Any) -> bool:
+    qa, qb = a.mpc.qp, b.mpc.qp
+    pairs = [(qa._Mt1, qb._Mt1), (a._W, b._W), (a._M_lost, b._M_lost), (a.Phi_K, b.Phi_K)]
+    if a._M_recv is not None:
+        pairs.append((a._M_recv, b._M_recv))
+    same = all(x.shape == y.shape and np.array_equal(x, y) for x, y in pairs)
+    return same and qa.eps == qb.eps and len(qa._runs) == len(qb._runs)
+
+
+def _products_agree(loop: CompiledLoop) -> bool:
+    """Each matrix of the loop times random vectors, here and in NumPy: the same bits."""
+    rng = np.random.default_rng(0)
+    mats = [loop.Mt1, loop.W, loop.Mlost, loop.PhiK, loop.bufK, loop.bufPhi]
+    mats += list(loop.Ez) + list(loop.Et)
+    if loop.Mrecv.size:
+        mats.append(loop.Mrecv)
+    for M in mats:
+        for _ in range(3):
+            x = rng.standard_normal(M.shape[1]) * 10.0 ** rng.integers(-3, 3)
+            want = np.empty(M.shape[0])
+            M.dot(x, out=want)
+            got = np.empty(M.shape[0])
+            loop._kernel.matvec_checked(loop.fns, np.ascontiguousarray(M), x, got)
+            if not np.array_equal(want, got):
+                return False
+    for M in list(loop.Et):  # the plan rows use ``@`` in the Python controller
+        x = rng.standard_normal(M.shape[1])
+        if not np.array_equal(M @ x, M.dot(x)):
+            return False
+    return math.isfinite(loop.eps)

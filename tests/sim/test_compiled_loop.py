@@ -1,0 +1,191 @@
+"""The compiled episode loop (lossympc.sim.compiled_loop) gives, bit for bit, what the
+Python loop gives, and what the independent plain loop of test_lockstep gives; the runner
+falls back to the Python loop wherever the compiled one does not apply.
+
+The cases cover every branch of the kernel: the four schemes (tube and fixed initial
+state, with and without the observer), every buffer source (new, buffer, terminal law
+within and beyond the horizon, zero, none), DAQP infeasibility and theta-only
+infeasibility, several outputs and inputs (the coupled 4-state plant), other channel
+models and ball noise. A difference in any recorded array (the timings aside) fails."""
+
+from __future__ import annotations
+
+import ctypes as C
+
+import numpy as np
+import pytest
+from shared_scenarios import GAINS
+from test_lockstep import CASES, assert_same, reference_episode
+
+from lossympc.control.controllers import make_controller
+from lossympc.control.qp import ControlError
+from lossympc.sim import compiled_loop
+from lossympc.sim.campaign import load_problem
+from lossympc.sim.linear import EpisodeRunner
+
+pytest.importorskip("numba")
+
+TIMINGS = ("solve_time", "step_time")
+
+
+def _problem(overrides, design_overrides=None):
+    design = load_problem("thesis-ch2", [*GAINS, *(design_overrides or overrides)]).design()
+    return load_problem("thesis-ch2", [*GAINS, *overrides]).scenario, design
+
+
+def _wild_nominal():
+    """Conventional MPC (x̄_0 = x̂: theta-only rows) on its design, simulated with worst-case
+    disturbances 400 times W and Bernoulli links: x̂ outside X̄ (theta-only infeasible),
+    DAQP infeasible, no packet yet at the start ("none"), the terminal law."""
+    wide = "sets.W={lower=[-0.4, -0.4], upper=[0.4, 0.4]}"
+    links = ["network.actuator={model='bernoulli', p=0.5}",
+             "network.sensor={model='bernoulli', p=0.3}"]  # fmt: skip
+    return _problem(["scheme=nominal", wide, "simulation.disturbance='worst'", *links],
+                    ["scheme=nominal"])  # fmt: skip
+
+
+ALL_CASES = {
+    **CASES,
+    "nominal-wild": _wild_nominal,
+    "nominal": lambda: _problem(["scheme=nominal"]),
+    "tube": lambda: _problem(["scheme=tube"]),
+    "output-feedback-tube": lambda: _problem(["scheme=output-feedback-tube"]),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(ALL_CASES))
+def case(request):
+    sc, design = ALL_CASES[request.param]()
+    return request.param, sc, design
+
+
+def _run(sc, design, engine, monkeypatch, episodes=range(24), seed=1):
+    monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
+    runner = EpisodeRunner(sc, design)
+    out = runner.run_many(seed, list(episodes))
+    return runner, out
+
+
+#: what each case must reach, so that the comparison covers every branch of the kernel
+MUST_REACH = {
+    "nominal-wild": {"none", "terminal", "infeasible", "infeasible (theta-only constraint)"},
+    "output-feedback-tube": {"zero"},
+    "tube-state-feedback": {"terminal", "infeasible"},
+    "thesis-ch2-infeasible": {"terminal", "infeasible"},
+    "coupled-4-state": {"buffer", "terminal", "infeasible"},
+}
+
+
+def test_compiled_equals_python_bit_for_bit(case, monkeypatch):
+    name, sc, design = case
+    py_runner, py = _run(sc, design, "python", monkeypatch)
+    runner, got = _run(sc, design, "auto", monkeypatch)
+    assert (py_runner.engine, runner.engine) == ("python", "compiled"), name
+    assert sorted(got) == sorted(py)
+    for key, want in py.items():
+        if key in TIMINGS:
+            continue
+        assert got[key].dtype == want.dtype, f"{name}: {key}"
+        np.testing.assert_array_equal(got[key], want, err_msg=f"{name}: {key}")
+    seen = set(got["u_source"].ravel().tolist()) | set(got["status"].ravel().tolist())
+    assert MUST_REACH.get(name, {"new", "optimal"}) <= seen, name
+    assert np.all(got["step_time"] > 0) and np.all(got["solve_time"] > 0)
+    assert np.all(got["solve_time"] <= got["step_time"])
+
+
+def test_terminal_law_beyond_the_horizon_is_compared():
+    """The tube case's C-A losses (T = 12) outlast its horizon: the buffer's and the
+    controller's Phi_K recursions (p > N) run, and match (previous test)."""
+    sc, design = CASES["tube-state-feedback"]()
+    out = EpisodeRunner(sc, design).run_many(1, range(24))
+    src = out["u_source"]
+    run = np.zeros(src.shape[0], dtype=int)
+    longest = 0
+    for k in range(src.shape[1]):
+        run = np.where(src[:, k] == "terminal", run + 1, 0)
+        longest = max(longest, int(run.max()))
+    assert longest >= 2  # terminal at p = N and at p = N + 1 (Phi_K once)
+
+
+def test_compiled_equals_the_independent_plain_loop(case, monkeypatch):
+    """Against test_lockstep's reference, which shares no code with either loop."""
+    name, sc, design = case
+    runner, got = _run(sc, design, "auto", monkeypatch, episodes=[0, 5, 3], seed=11)
+    assert runner.engine == "compiled"
+    for row, e in enumerate([0, 5, 3]):
+        assert_same({k: v[row] for k, v in got.items()}, reference_episode(runner, 11, e),
+                    f"{name} episode {e}")  # fmt: skip
+
+
+def test_engine_python_keeps_the_interpreted_loop(monkeypatch):
+    sc, design = _problem([])
+    runner, _ = _run(sc, design, "python", monkeypatch, episodes=[0])
+    assert runner.engine == "python"
+    runner, _ = _run(sc, design, "auto", monkeypatch, episodes=[0])
+    assert runner.engine == "compiled"
+    assert len(runner._lanes) == 1  # the compiled loop builds no extra lanes
+
+
+def test_runners_the_kernel_does_not_cover_keep_the_python_loop(monkeypatch):
+    """A custom factory, a given controller, OSQP: the Python loop, the same results."""
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
+    sc, design = _problem([])
+    want = EpisodeRunner(sc, design).run_many(2, [0, 1])
+    for runner in (
+        EpisodeRunner(sc, design, lambda d, s: make_controller(d, s)),
+        EpisodeRunner(sc, design, controller=make_controller(design, sc)),
+    ):
+        got = runner.run_many(2, [0, 1])
+        assert runner.engine == "python"
+        for key, value in want.items():
+            if key not in TIMINGS:
+                np.testing.assert_array_equal(got[key], value, err_msg=key)
+    osqp = EpisodeRunner(sc, design, lambda d, s: make_controller(d, s, solver="osqp"))
+    osqp.run_many(2, [0])
+    assert osqp.engine == "python"
+
+
+def test_a_product_that_differs_from_numpy_keeps_the_python_loop(monkeypatch):
+    """build() checks each matrix product against NumPy: a gemv that sums in another
+    order (a C callback here) differs in the last bits, and the runner keeps Python."""
+    kernel, fns = compiled_loop._numba()
+
+    @C.CFUNCTYPE(None, C.c_int, C.c_int, C.c_int64, C.c_int64, C.c_double, C.c_void_p,
+                 C.c_int64, C.c_void_p, C.c_int64, C.c_double, C.c_void_p, C.c_int64)
+    def reversed_gemv(order, trans, r, c, alpha, a, lda, x, incx, beta, y, incy):  # noqa: ARG001
+        A = np.ctypeslib.as_array(C.cast(a, C.POINTER(C.c_double)), (r, c))
+        xv = np.ctypeslib.as_array(C.cast(x, C.POINTER(C.c_double)), (c,))
+        yv = np.ctypeslib.as_array(C.cast(y, C.POINTER(C.c_double)), (r,))
+        for i in range(r):
+            acc = 0.0
+            for j in reversed(range(c)):
+                acc += A[i, j] * xv[j]
+            yv[i] = acc
+
+    fake = list(fns)
+    fake[2] = C.cast(reversed_gemv, C.c_void_p).value
+    monkeypatch.setattr(compiled_loop, "_numba", lambda: (kernel, tuple(fake)))
+    sc, design = _problem([])
+    runner, _ = _run(sc, design, "auto", monkeypatch, episodes=[0])
+    assert runner.engine == "python"
+
+
+def test_a_non_finite_estimate_raises_as_in_python(monkeypatch):
+    """A NaN disturbance makes x̂ NaN: both loops raise the same ControlError."""
+    sc, design = _problem([])
+    messages = []
+    for engine in ("python", "auto"):
+        monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
+        runner = EpisodeRunner(sc, design)
+        draws = runner._draws
+
+        def poisoned(start, count, steps, draws=draws):
+            dr = draws(start, count, steps)
+            dr.w[:count, 3] = np.nan
+            return dr
+
+        monkeypatch.setattr(runner, "_draws", poisoned)
+        with pytest.raises(ControlError) as info:
+            runner.run_many(0, [0, 1])
+        messages.append(str(info.value))
+    assert messages[0] == messages[1]
