@@ -53,8 +53,9 @@ def _note_pid(path, what):
 
 def test_two_workers_store_their_chunks_and_match_one_worker(tmp_path, problem, design,
                                                              reference, monkeypatch):  # fmt: skip
-    """The forked children (they inherit these patches) store every chunk and build their
-    runner once each, on their first chunk, for all their chunks."""
+    """The forked children (they inherit these patches) store every chunk; the runner is
+    built once, in this process, warmed up before the fork and inherited by the children
+    (no child builds one, on any chunk)."""
     notes = tmp_path / "notes"
     store, init = campaign._store_chunk, campaign._ChunkRunner.__init__
     monkeypatch.setattr(campaign, "_store_chunk",
@@ -69,7 +70,7 @@ def test_two_workers_store_their_chunks_and_match_one_worker(tmp_path, problem, 
     stored = [int(pid) for what, pid in lines if what == "stored"]
     built = [int(pid) for what, pid in lines if what == "runner"]
     assert len(stored) == 4 and os.getpid() not in stored  # the children, not this process
-    assert sorted(built) == sorted(set(stored))  # one runner per child that ran chunks
+    assert built == [os.getpid()] and len(set(stored)) <= 2  # one runner, before the fork
     assert sorted(t.chunk for t in ticks) == [0, 1, 2, 3]  # a tick per chunk, in this process
     assert [t.episodes_done for t in ticks] == sorted(t.episodes_done for t in ticks)
     assert ticks[-1].episodes_done == 10 and {t.stop - t.start for t in ticks} == {3, 1}

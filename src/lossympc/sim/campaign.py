@@ -444,6 +444,13 @@ class _ChunkRunner:
         arrays = self.runner.run_many(seed, range(start, stop))
         return arrays, summary_from_arrays(arrays, self.scenario, self.design, seed)
 
+    def warm_up(self, seed: int) -> None:
+        """Run one step of one episode (discarded): imports Numba and loads the compiled
+        loop (~0.45 s, :mod:`lossympc.sim.compiled_loop`) before the episodes are timed,
+        and before a pool forks, so that its children inherit the loaded code instead of
+        each loading it."""
+        self.runner.run_many(seed, [0], steps=1)
+
 
 @functools.lru_cache(maxsize=16)
 def _worker_runner(token: str, payload: bytes, thread: int) -> _ChunkRunner:
@@ -474,13 +481,14 @@ _START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 _child: dict[str, Any] = {}
 
 
-def _child_init(payload: Any, parent: int) -> None:
+def _child_init(payload: Any, parent: int, runner: Any = None) -> None:
     """Initializer of every pool child: ignore SIGINT (Ctrl-C reaches the whole process
     group; the parent alone handles it and stops the pool), end with the parent (process
     ``parent``; Linux: the kernel sends SIGTERM when it exits, even killed with SIGKILL, so
     no orphan is left) and keep the campaign's payload. Forked, ``payload`` is the parent's
-    objects themselves (inherited, not pickled); spawned, their pickled bytes, unpickled on
-    the first chunk."""
+    objects themselves (inherited, not pickled), with the parent's warmed-up chunk runner
+    ``runner`` (its controller, DAQP workspace and loaded compiled loop, each child's own
+    copy); spawned, their pickled bytes, unpickled and the runner built on the first chunk."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         import ctypes
@@ -491,13 +499,16 @@ def _child_init(payload: Any, parent: int) -> None:
             os._exit(1)
     _child.clear()
     _child["payload"] = payload
+    if runner is not None:
+        _child["runner"] = runner
 
 
 def _pool_chunk(
     seed: int, j: int, start: int, stop: int, chunk_dir: str | None, campaign_id: str
 ) -> Any:
-    """A pool task: chunk ``j`` (episodes ``start .. stop-1``). The child's runner is built on
-    its first chunk and reused for every later one (a pool serves one campaign). With
+    """A pool task: chunk ``j`` (episodes ``start .. stop-1``). The child's runner, inherited
+    from the parent (forked) or built on its first chunk (spawned), serves every chunk (a
+    pool serves one campaign). With
     ``chunk_dir`` the child stores the chunk itself (:func:`_store_chunk`: the checkpoint);
     either way it returns the arrays and summary rows, which the parent merges as they came
     (over the pool's pipe, ~7 MB and a few ms per 1000 thesis-ch2 episodes) instead of
@@ -546,10 +557,11 @@ class _LocalPool:
     handlers). The children are forked with SIGINT ignored (no window in
     which Ctrl-C could reach one) and ignore it for good (:func:`_child_init`)."""
 
-    def __init__(self, workers: int, payload: tuple[Any, Any, Any]) -> None:
+    def __init__(self, workers: int, payload: tuple[Any, Any, Any], runner: Any = None) -> None:
         self.workers = workers
         self.method = _START_METHOD
         self._payload = payload if self.method == "fork" else pickle.dumps(payload)
+        self._runner = runner if self.method == "fork" else None  # inherited by the children
         self._executor: Any = None
         self._processes: list[Any] = []
 
@@ -566,7 +578,7 @@ class _LocalPool:
             _parquet_warm_up()  # imported once here, not once per child
         self._executor = ProcessPoolExecutor(
             self.workers, mp_context=multiprocessing.get_context(self.method),
-            initializer=_child_init, initargs=(self._payload, os.getpid()),
+            initializer=_child_init, initargs=(self._payload, os.getpid(), self._runner),
         )  # fmt: skip
         with _sigint_ignored():  # the first task starts every child (fork: all of them now)
             self._executor.submit(int)
@@ -1363,10 +1375,14 @@ def _run_campaign(
                 _store_chunk(chunk_dir, j, start, stop, result, campaign_id)
             done[j] = result  # merged from memory: the arrays just written, not re-read
 
+        run_chunk = None
+        if dask_client is None and todo:
+            run_chunk = _ChunkRunner(scenario, design, controller_factory)
+            run_chunk.warm_up(seed)
         pool = None
         if plan == "local":  # forked before the progress bar: no thread of ours at the fork
             size = min(workers if workers is not None else _cpus(), len(todo))
-            pool = _LocalPool(size, (scenario, design, controller_factory))
+            pool = _LocalPool(size, (scenario, design, controller_factory), run_chunk)
             stack.enter_context(pool.running())
             where = pool.where
         bar = _progress(progress, episodes, sum(b - a for i, a, b in ranges if i in done))
@@ -1383,8 +1399,8 @@ def _run_campaign(
                              campaign_id)  # fmt: skip
                 pool.close()  # the children exit (and are reaped) before the merge
             elif dask_client is None:
-                run_chunk = _ChunkRunner(scenario, design, controller_factory)
-                for j, start, stop in todo:
+                for j, start, stop in todo:  # (run_chunk is built when todo is not empty)
+                    assert run_chunk is not None
                     store(j, start, stop, run_chunk(seed, start, stop))
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
             else:
