@@ -126,7 +126,8 @@ def _fill(dst, value, count):  # noqa: ANN001, ANN202
 def _affine(r, n1, m1, a, n2, m2, b, c, out):  # noqa: ANN001, ANN202
     """``out = M1 a + M2 b + c`` in :mod:`lossympc.sim.affine`'s order (no fused
     multiply-add): products rounded, added left to right."""
-    p1, p2, pa, pb, pc, po = _f64_at(m1), _f64_at(m2), _f64_at(a), _f64_at(b), _f64_at(c), _f64_at(out)
+    p1, p2, pa, pb = _f64_at(m1), _f64_at(m2), _f64_at(a), _f64_at(b)
+    pc, po = _f64_at(c), _f64_at(out)
     for i in range(r):
         acc = p1[i * n1] * pa[0] if n1 > 0 else 0.0
         for j in range(1, n1):
@@ -152,7 +153,7 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
     n, m, N, nz, ny, nx0 = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
     of, fixed = ints[6] != 0, ints[7] != 0
     nd, mk, na, lo = ints[8], ints[9], ints[10], ints[11]
-    no_warm, zero_on_loss, P, nvec = ints[12] != 0, ints[13] != 0, ints[14], ints[15]
+    no_warm, zero_on_loss, P = ints[12] != 0, ints[13] != 0, ints[14]
     coff, aoff = ints[16], ints[17]  # the theta-only checks and aux in t
     b, steps = s_ok.shape
     L = addr.shape[0]
