@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CompiledLoop", "build", "engine_choice"]
+__all__ = ["CompiledLoop", "build", "engine_choice", "warm_up"]
 
 #: ``applied``'s and the records' code per buffer source, as ``Source`` lists them.
 NEW, BUFFER, TERMINAL, ZERO, NONE = range(5)
@@ -287,3 +287,29 @@ def _products_agree(loop: CompiledLoop) -> bool:
         if not np.array_equal(M @ x, M.dot(x)):
             return False
     return math.isfinite(loop.eps)
+
+
+def warm_up() -> bool:
+    """Compile (or load from Numba's cache) the kernel by running one step of a small
+    built-in problem; whether the compiled loop is usable here. Cheap after the first time
+    on a machine (the tests call it once per session)."""
+    if engine_choice() == "python" or _numba() is None:
+        return False
+    from lossympc.control.design import design_from_scenario
+    from lossympc.models.lti import dlqr
+    from lossympc.scenarios import scenario_from_arrays
+    from lossympc.sim.linear import EpisodeRunner
+
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    B = np.array([[0.005], [0.1]])
+    Q, R = np.eye(2), np.eye(1)
+    box = (-np.ones(2), np.ones(2))
+    sc = scenario_from_arrays(
+        A, B, None, scheme="tube", W=(-1e-3 * np.ones(2), 1e-3 * np.ones(2)), X=box,
+        U=(-np.ones(1), np.ones(1)), Q=Q, R=R, N=3, K=dlqr(A, B, Q, R)[0], x0=[0.1, 0.0],
+        steps=1,
+    )  # fmt: skip
+    runner = EpisodeRunner(sc, design_from_scenario(sc))
+    runner.run_many(0, [0])
+    return runner.engine == "compiled"
+
