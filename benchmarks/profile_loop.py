@@ -15,7 +15,9 @@ less sensitive to other jobs than the wall clock, not immune) and its saving aga
 ``orig``. The variants compute wrong records: they are timings, not simulations.
 
 A replacement that no longer matches the source (the loop was changed) is reported and its
-variant skipped.
+variant skipped. This profiles the Python loop (``LOSSYMPC_ENGINE=python`` is set): the
+compiled loop (:mod:`lossympc.sim.compiled_loop`), which campaigns run by default, has no
+such pieces to take out; ``bench_campaign.py --parts loop`` measures both.
 """
 
 from __future__ import annotations
@@ -80,6 +82,8 @@ def compile_variants() -> tuple[dict[str, Any], list[str]]:
 
 
 def main() -> None:
+    # the pieces of the Python loop: the compiled loop (the default) never calls _block
+    os.environ["LOSSYMPC_ENGINE"] = "python"
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="thesis-ch2")
     ap.add_argument("--episodes", type=int, default=1024)
