@@ -17,7 +17,7 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 
-__all__ = ["EpisodeStreams", "pcg64_states"]
+__all__ = ["EpisodeStreams", "pcg64_state_words", "pcg64_states"]
 
 # NumPy's SeedSequence constants (numpy/random/bit_generator.pyx; O'Neill's seed_seq)
 _POOL = 4
@@ -151,6 +151,46 @@ def pcg64_states(
                 *(a.tolist() for a in (*hi, *lo)), strict=True)]  # fmt: skip
             for g, r in enumerate(rows):
                 out[r] = rows_out[g * streams : (g + 1) * streams]
+    return out
+
+
+def pcg64_state_words(seed: int, episodes: Sequence[int], streams: int = 4) -> np.ndarray:
+    """The states of :func:`pcg64_states` as uint64 words, without Python ints:
+    ``(len(episodes), streams, 4)``, each ``(state_hi, state_lo, inc_hi, inc_lo)``
+    (``state = state_hi * 2^64 + state_lo``, likewise ``inc``).
+
+    ``seed`` and the episodes are ints >= 0 (validated by the caller).
+    """
+    eps = [int(e) for e in episodes]
+    seed_words = _words(int(seed))
+    out = np.empty((len(eps), streams, 4), dtype=np.uint64)
+    if eps and max(eps) <= _M32:
+        groups = {1: np.arange(len(eps))}
+    else:
+        lens: dict[int, list[int]] = {}
+        for r, e in enumerate(eps):  # rows of equal entropy length are hashed together
+            lens.setdefault(len(_words(e)), []).append(r)
+        groups = {k: np.array(v, dtype=np.intp) for k, v in lens.items()}
+    with np.errstate(over="ignore"):
+        for ep_len, rows in groups.items():
+            run = len(seed_words) + ep_len
+            width = max(run, _POOL) + 1  # run entropy, zero-padded to the pool, + spawn key
+            ent = np.zeros((rows.size, streams, width), dtype=np.uint32)
+            ent[:, :, : len(seed_words)] = seed_words
+            if ep_len == 1:
+                ent[:, :, len(seed_words)] = np.array(
+                    [eps[r] for r in rows.tolist()], dtype=np.uint32
+                )[:, None]
+            else:
+                ent[:, :, len(seed_words) : run] = np.array(
+                    [_words(eps[r]) for r in rows.tolist()], dtype=np.uint32
+                )[:, None, :]
+            ent[:, :, -1] = np.arange(streams, dtype=np.uint32)
+            v = _generate_state(_pool(ent.reshape(-1, width)))
+            (st_hi, inc_hi), (st_lo, inc_lo) = _pcg64_seed(v[:, 0], v[:, 1], v[:, 2], v[:, 3])
+            out[rows] = np.stack([st_hi, st_lo, inc_hi, inc_lo], axis=1).reshape(
+                rows.size, streams, 4
+            )
     return out
 
 
