@@ -206,7 +206,7 @@ def test_thesis_ch2_groups_equal_the_python_path(thesis, steps):
     same_as_python(thesis, 2**40 + 1, [7, 2**33, 0, 5], steps)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(
     tau=st.integers(1, 5), T=st.integers(0, 5),
     p=st.sampled_from([0.0, 1 / 3, 0.4, 0.5, 0.556, 0.6, 2 / 3, 1.0]) | st.floats(1 / 3, 2 / 3),
@@ -223,6 +223,23 @@ def test_bounded_and_bernoulli_channels_equal_the_python_path(thesis, tau, T, p,
         same_as_python(thesis, seed, list(range(9)), steps, group=4)
         thesis.sensor, thesis.actuator = Perfect(), Bounded(tau, T, p)
         same_as_python(thesis, seed, list(range(5)), steps, group=5)
+    finally:
+        thesis.sensor, thesis.actuator = sensor, actuator
+
+
+@pytest.mark.parametrize("p", [0.0, 1 / 3, 0.5, 0.556, 2 / 3, 1.0])
+def test_bounded_branches_equal_the_python_path(thesis, p):
+    """Every branch of Bounded on a grid: no draws (p = 0, T = 0, steps = 0), the periodic
+    pattern (p = 1), one chunk laid out at once, and row by row in chunks (steps >
+    64 (tau + 1)); on either link. Catches a branch that draws when Python does not, or
+    lays out other runs (a p = 1 drawn as runs never ends: geometric(0))."""
+    sensor, actuator = thesis.sensor, thesis.actuator
+    try:
+        for tau in (1, 2, 3):
+            for T in (0, 1, 3):
+                for steps in (0, 1, 5, 50, 129, 193, 700):
+                    thesis.sensor, thesis.actuator = Bounded(tau, T, p), Bounded(T + 1, tau, p)
+                    same_as_python(thesis, tau + 7 * T, list(range(6)), steps, group=4)
     finally:
         thesis.sensor, thesis.actuator = sensor, actuator
 
