@@ -1,26 +1,21 @@
-"""The draws of :meth:`EpisodeRunner._draws <lossympc.sim.linear.EpisodeRunner>` compiled
-with Numba: link patterns, ``w`` and ``v`` of a group of episodes in one call.
+"""The draws of ``EpisodeRunner._draws`` (link patterns, ``w``, ``v`` of a group of
+episodes) compiled with Numba, bit for bit the same.
 
-Bit-identical because it makes NumPy's own draws from the same states, in the same order:
-PCG64 (``pcg64.h``: the 128-bit LCG step, then the XSL-RR output; the states of
-:func:`~lossympc.sim.streams.pcg64_state_words`), ``random()`` as ``(next_uint64 >> 11) *
-2**-53``, ``geometric(p)`` by NumPy's search method (which ``Generator`` uses for
-``p >= 1/3``) and ``integers(k)`` by its 32-bit Lemire method (``next_uint32`` halving a
-64-bit draw, low half first), then the Python path's arithmetic (``u * (upper - lower) +
-lower``, two roundings, no FMA). tests/sim/test_compiled_draws.py compares each draw with
-NumPy and whole groups with the Python path.
+Bit-identical: the kernel makes NumPy's draws from the same states in the same order:
+PCG64's 128-bit LCG step and XSL-RR output (``pcg64.h``; states from
+:func:`~lossympc.sim.streams.pcg64_state_words`), ``random()`` = ``(next_uint64 >> 11) *
+2**-53``, ``geometric(p)`` by NumPy's search method (its choice for ``p >= 1/3``; one
+output per draw, so Bounded's dropout draws, which follow a chunk's received-run draws, are
+reached by jump-ahead and both drawn only as far as the pattern needs), ``integers(k)`` by
+NumPy's 32-bit Lemire method; then the Python path's arithmetic (``u * (upper - lower) +
+lower``, two roundings). tests/sim/test_compiled_draws.py checks each against NumPy.
 
-Compiled: channels :class:`~lossympc.network.channels.Perfect`,
-:class:`~lossympc.network.channels.Bernoulli` and
-:class:`~lossympc.network.channels.Bounded` (any ``steps``; ``p`` and ``1 - p`` both
-``>= 1/3``, or ``p`` in {0, 1}, or ``T = 0``); sets sampled ``"uniform"`` as a box or
-``"worst"`` (a vertex). :func:`build` returns None, and the caller draws in Python, for
-anything else: other channel models (Gilbert-Elliott, DoS, traces, subclasses), a geometric
-parameter below 1/3 (NumPy draws it by inversion with its ziggurat exponential), non-box
-uniform sets (rejection), ``noise = "ball"`` (normal draws), or no Numba installed.
-
-NumPy's generators are not touched (the Python path leaves them in the last episode's
-states; nothing reads them after the draws).
+Compiled: Perfect, Bernoulli and Bounded links (``p`` and ``1 - p`` >= 1/3, or no draws:
+``p`` in {0, 1}, ``T = 0``); sets drawn ``"uniform"`` from a box or ``"worst"`` (a vertex).
+:func:`build` returns None (draw in Python) for the rest: other link models (subclasses
+too), a geometric parameter below 1/3 (NumPy draws it by inversion with its ziggurat
+exponential), non-box uniform sets (rejection), ``noise = "ball"``, no Numba. NumPy's
+generators are left untouched (the Python path leaves them after the last episode's draws).
 """
 
 from __future__ import annotations
