@@ -59,11 +59,26 @@ def load() -> float:
 
 
 def limit_of(step_time: np.ndarray, steps: int) -> float:
+    """The median-step limit ``1 / (median step_time x steps)`` (the figure of earlier
+    stops). Not a bound when the step times are skewed: a loop with no overhead at all
+    reaches only ``median / mean`` of it."""
     return 1.0 / (float(np.median(step_time)) * steps)
 
 
-def _loop_figures(rates, cpu_rates, limits, fracs, steps) -> dict[str, Any]:
+def total_limit_of(step_time: np.ndarray) -> float:
+    """The controller-bound limit: episodes per second of recorded controller time,
+    ``episodes / sum(step_time)`` = ``1 / (mean step_time x steps)``: what the loop would
+    reach if nothing but the controller took time."""
+    return step_time.shape[0] / float(np.sum(step_time))
+
+
+def _loop_figures(rates, cpu_rates, limits, fracs, totals, steps) -> dict[str, Any]:
+    tfr = [r / t for r, t in zip(rates, totals, strict=True)]
     return {
+        "total_limit_per_s": float(np.median(totals)),
+        "mean_step_us": 1e6 / (float(np.median(totals)) * steps),
+        "fraction_of_total_limit": float(np.median(tfr)),
+        "fraction_of_total_limit_range": [min(tfr), max(tfr)],
         "episodes_per_s": float(np.median(rates)), "episodes_per_s_range": [min(rates), max(rates)],
         "limit_per_s": float(np.median(limits)),
         "median_step_us": 1e6 / (float(np.median(limits)) * steps),
@@ -79,7 +94,7 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
     interleaved (A, B, B, A, ...), each against the limit of its own controller step; the
     two loops' records compared (timings aside) on every repeat."""
     engines = ("auto", "python")
-    runners, got = {}, {e: ([], [], [], []) for e in engines}
+    runners, got = {}, {e: ([], [], [], [], []) for e in engines}
     before = os.environ.get("LOSSYMPC_ENGINE")
     identical = True
     try:
@@ -95,10 +110,11 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
                 t0, c0 = time.perf_counter(), time.process_time()
                 arrays[e] = runners[e].run_many(r, range(episodes))
                 rate = episodes / (time.perf_counter() - t0)
-                rates, cpu_rates, limits, fracs = got[e]
+                rates, cpu_rates, limits, fracs, totals = got[e]
                 cpu_rates.append(episodes / (time.process_time() - c0))
                 lim = limit_of(arrays[e]["step_time"], runners[e].steps)
                 rates.append(rate), limits.append(lim), fracs.append(rate / lim)
+                totals.append(total_limit_of(arrays[e]["step_time"]))
             loads.append(load())
             identical = identical and all(
                 np.array_equal(arrays["auto"][k], v) for k, v in arrays["python"].items()
@@ -113,14 +129,22 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
     py = _loop_figures(*got["python"], steps)
     res = {"episodes": episodes, "repeats": repeats, "engine": runners["auto"].engine, **comp,
            "python_loop": py, "load_average": loads, "records_identical": identical,
-           "fraction_of_python_limit": comp["episodes_per_s"] / py["limit_per_s"]}  # fmt: skip
+           "fraction_of_python_limit": comp["episodes_per_s"] / py["limit_per_s"],
+           "fraction_of_python_total_limit":
+               comp["episodes_per_s"] / py["total_limit_per_s"]}  # fmt: skip
     for label, f in (("compiled loop", comp), ("python loop", py)):
-        print(f"{label}: {f['episodes_per_s']:.0f} episodes/s, limit {f['limit_per_s']:.0f}/s "
-              f"(median step {f['median_step_us']:.2f} us), {f['fraction_of_limit']:.1%} of it "
-              f"(range {f['fraction_range'][0]:.1%}-{f['fraction_range'][1]:.1%}); per CPU "
-              f"second {f['episodes_per_cpu_s']:.0f}/s = {f['cpu_fraction_of_limit']:.1%}",
-              flush=True)  # fmt: skip
-    print(f"compiled loop / the Python controller's limit: {res['fraction_of_python_limit']:.1%};"
+        print(f"{label}: {f['episodes_per_s']:.0f} episodes/s; controller-bound limit "
+              f"{f['total_limit_per_s']:.0f}/s (mean step {f['mean_step_us']:.2f} us): "
+              f"{f['fraction_of_total_limit']:.1%} (range "
+              f"{f['fraction_of_total_limit_range'][0]:.1%}-"
+              f"{f['fraction_of_total_limit_range'][1]:.1%}); median-step limit "
+              f"{f['limit_per_s']:.0f}/s (median step {f['median_step_us']:.2f} us): "
+              f"{f['fraction_of_limit']:.1%} (range {f['fraction_range'][0]:.1%}-"
+              f"{f['fraction_range'][1]:.1%}); per CPU second {f['episodes_per_cpu_s']:.0f}/s"
+              f" = {f['cpu_fraction_of_limit']:.1%} of the median-step limit", flush=True)
+    print(f"compiled loop / the Python controller's limits: "
+          f"{res['fraction_of_python_total_limit']:.1%} (controller-bound), "
+          f"{res['fraction_of_python_limit']:.1%} (median step);"
           f" records identical: {identical}; engine {res['engine']}; load {loads}", flush=True)
     return res
 
@@ -143,7 +167,9 @@ def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> 
         cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
         ds, _ = load_results(folder)
         lim = limit_of(ds["step_time"].values, int(ds.attrs["steps"]))
+        tot = total_limit_of(ds["step_time"].values)
         row = {
+            "total_limit_per_s": tot, "fraction_of_total_limit": episodes / wall / tot,
             "command": " ".join(["lossympc", *cmd[1:3], *(f"'{a}'" for a in sets),
                                  "--episodes", str(episodes), "--workers", "1"]),
             "wall_s": wall, "episodes_per_s": episodes / wall, "limit_per_s": lim,
@@ -154,7 +180,9 @@ def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> 
         }  # fmt: skip
         out[label] = row
         print(f"cli, {label}: {wall:.2f} s wall, {row['episodes_per_s']:.0f} episodes/s, "
-              f"{row['fraction_of_limit']:.1%} of the limit {lim:.0f}/s; CPU {cpu:.2f} s = "
+              f"{row['fraction_of_total_limit']:.1%} of the controller-bound limit "
+              f"{tot:.0f}/s, {row['fraction_of_limit']:.1%} of the median-step limit "
+              f"{lim:.0f}/s; CPU {cpu:.2f} s = "
               f"{row['cpu_fraction_of_limit']:.1%}; {row['design_line']}; "
               f"load {row['load_average']}", flush=True)
     return out
@@ -325,6 +353,15 @@ def main() -> None:
             res["loop"] = bench_loop(problem, design, args.loop_episodes, args.repeats)
         if "cli" in parts:
             res["cli"] = bench_cli(args.scenario, args.overrides, args.episodes, Path(tmp))
+            if "loop" in res:  # the same commands against the Python controller's limits
+                py = res["loop"]["python_loop"]
+                for label, row in res["cli"].items():
+                    row["fraction_of_python_total_limit"] = (
+                        row["episodes_per_s"] / py["total_limit_per_s"])
+                    row["fraction_of_python_limit"] = row["episodes_per_s"] / py["limit_per_s"]
+                    print(f"cli, {label}, against the Python controller's limits: "
+                          f"{row['fraction_of_python_total_limit']:.1%} (controller-bound), "
+                          f"{row['fraction_of_python_limit']:.1%} (median step)", flush=True)
         if "phases" in parts:
             res["phases"] = bench_phases(args.scenario, args.overrides, args.episodes,
                                          [int(w) for w in args.phase_workers.split(",")],

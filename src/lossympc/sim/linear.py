@@ -54,7 +54,7 @@ from lossympc.errors import LossyMPCError
 from lossympc.network.buffer import Source
 from lossympc.network.channels import Channel, channel_from_spec, sample_batch
 from lossympc.sim.affine import AffineMap
-from lossympc.sim.streams import EpisodeStreams
+from lossympc.sim.streams import EpisodeStreams, pcg64_state_words
 
 __all__ = [
     "STREAMS",
@@ -278,6 +278,9 @@ class EpisodeRunner:
         self._scratches: dict[tuple[int, int], _Scratch] = {}
         self._draw_scratch: dict[tuple[int, int], _Draws] = {}
         self._compiled: dict[tuple[int, str], Any] = {}
+        self._cdraws_built: Any = None  # CompiledDraws, False (not applicable) or None (unbuilt)
+        self._cdraws: Any = None
+        self._words = np.zeros((0, len(STREAMS), 4), dtype=np.uint64)
         self._engine = ""
 
     def run(self, seed: int, episode: int, steps: int | None = None) -> dict[str, Any]:
@@ -328,7 +331,11 @@ class EpisodeRunner:
             sc = self._scratch(steps, L)
         else:
             lanes, L = self._lanes[:1], 1
-        self._streams.prepare(seed, eps)
+        self._cdraws = self._compiled_draws()
+        if self._cdraws is not None:  # the streams' states as words, for the compiled draws
+            self._words = pcg64_state_words(seed, eps, len(STREAMS))
+        else:
+            self._streams.prepare(seed, eps)
         sources: list[np.ndarray] = []
         statuses: list[np.ndarray] = []
         # episodes drawn together: a multiple of the lanes, at most _MAX_DRAW_VALUES values
@@ -404,6 +411,18 @@ class EpisodeRunner:
         self._engine = "python" if loop is None else "compiled"
         return loop
 
+    def _compiled_draws(self) -> Any:
+        """The compiled draws of this runner (built once), or None: the Python draws."""
+        from lossympc.sim import compiled_loop
+
+        if compiled_loop.engine_choice() == "python":
+            return None
+        if self._cdraws_built is None:
+            from lossympc.sim import compiled_draws
+
+            self._cdraws_built = compiled_draws.build(self) or False
+        return self._cdraws_built or None
+
     def _scratch(self, steps: int, lanes: int) -> _Scratch:
         sc = self._scratches.get((steps, lanes))
         if sc is None:
@@ -418,6 +437,9 @@ class EpisodeRunner:
         dr = self._draw_scratch.get(key)
         if dr is None:
             dr = self._draw_scratch[key] = _Draws(key[1], steps, self.n, self.p)
+        if self._cdraws is not None:  # the same values, compiled (lossympc.sim.compiled_draws)
+            self._cdraws.fill(self._words, start, count, steps, dr)
+            return dr
         each = self._streams.each
         stop = start + count
         dr.s_ok[:count] = sample_batch(self.sensor, steps, each(0, start, stop))
