@@ -523,7 +523,36 @@ def _pool_chunk(
     result = runner(seed, start, stop)
     if chunk_dir is not None:
         _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
-    return result
+    arrays, summary = result
+    return {k: _as_bytes(v) for k, v in arrays.items()}, summary
+
+
+class _Latin1:
+    """A unicode array sent over the pipe as one byte per character (its code points are
+    below 256): a quarter of the size. (NumPy's own ``astype("S")`` checks each string and
+    cost 10 ms per 50,000, more than the transfer it saves.)"""
+
+    def __init__(self, a: np.ndarray) -> None:
+        self.shape, self.width = a.shape, a.dtype.itemsize // 4
+        self.chars = a.view(np.uint32).astype(np.uint8)
+
+    def text(self) -> np.ndarray:
+        return self.chars.astype(np.uint32).view(f"<U{self.width}").reshape(self.shape)
+
+
+def _as_bytes(a: np.ndarray) -> Any:
+    """A unicode array as :class:`_Latin1` when it can be (:func:`_as_text` undoes it)."""
+    if a.dtype.kind != "U" or a.size == 0 or a.dtype.itemsize == 0:
+        return a
+    if int(a.view(np.uint32).max()) > 255:
+        return a
+    return _Latin1(a)
+
+
+def _as_text(result: Any) -> Any:
+    """A chunk result from the pipe with its :class:`_Latin1` arrays back as unicode."""
+    arrays, summary = result
+    return {k: v.text() if isinstance(v, _Latin1) else v for k, v in arrays.items()}, summary
 
 
 def _parquet_warm_up() -> None:
@@ -653,8 +682,7 @@ def _run_on_pool(
             futures[pool.submit(seed, j, start, stop, where, campaign_id)] = (j, start, stop)
         for fut in as_completed(futures):
             j, start, stop = futures[fut]
-            result = fut.result()
-            done[j] = result
+            done[j] = _as_text(fut.result())
             tick(j, start, stop)
     except BrokenProcessPool:
         # the pool can notice a dead child (its pipe closed) a moment before the kernel has
