@@ -175,16 +175,17 @@ class CompiledLoop:
         self.xbar = np.zeros((L, n))
         self.bstore = np.zeros((L, N * m + m + n))
         self.bx = np.zeros((L, n))
-        self.state = np.zeros((L, 8), dtype=np.int64)  # vi, ci, pending, y_ok, cand_ok,
-        self.state[:, 1] = 0  # plan_valid, p, bp (see the kernel); ci: the candidate slot
+        # per lane, kept between episodes: which of the two estimate buffers is current
+        # (vi) and which solution slot is the candidate (ci); the rest restarts per episode
+        self.state = np.zeros((L, 2), dtype=np.int64)
         self.t = np.zeros(self.Mt1.shape[0])
         self.tmp = np.zeros((4, max(n, m)))
 
     def block(self, out: dict[str, np.ndarray], start: int, b: int, draws: Any, d0: int,
               steps: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """Episodes ``start..start+b-1`` of ``out`` (rows), with the draws rows
-        ``d0..d0+b-1``, one after another on the lanes in turn; returns ``(u_source,
-        status)`` as the Python loop does."""
+        ``d0..d0+b-1``, one after another on the lanes in turn; returns the codes of
+        ``(u_source, status)`` (``(b, steps)``; :meth:`names` makes the strings)."""
         rows = slice(start, start + b)
         dr = slice(d0, d0 + b)
         arrays = [out[k][rows] for k in _RECORDS] + [draws.w[dr], draws.v[dr]]
@@ -208,6 +209,12 @@ class CompiledLoop:
             from lossympc.control.qp import ControlError
 
             raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
+        return src, status
+
+    @staticmethod
+    def names(src: np.ndarray, status: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``u_source`` and ``status`` as the Python loop records them, from the codes
+        :meth:`block` returns."""
         return _SOURCE_NAMES[src], _status_names(status)
 
 

@@ -339,7 +339,8 @@ class EpisodeRunner:
         sources: list[np.ndarray] = []
         statuses: list[np.ndarray] = []
         # episodes drawn together: a multiple of the lanes, at most _MAX_DRAW_VALUES values
-        group = min(_DRAW_GROUP, _MAX_DRAW_VALUES // max(steps * (n + p + 2), 1))
+        group = _DRAW_GROUP if loop is None else _COMPILED_GROUP
+        group = min(group, _MAX_DRAW_VALUES // max(steps * (n + p + 2), 1))
         G = L * max(-(-group // L), 1)
         for g0 in range(0, E, G):
             g = min(G, E - g0)
@@ -359,6 +360,9 @@ class EpisodeRunner:
         if E == 0:
             out["u_source"] = np.empty((0, steps), dtype="<U8")
             out["status"] = np.array([], dtype=str).reshape(0, steps)
+        elif loop is not None:  # the kernel's codes, named once for the whole call
+            out["u_source"], out["status"] = loop.names(np.concatenate(sources),
+                                                        np.concatenate(statuses))  # fmt: skip
         else:
             out["u_source"] = np.concatenate(sources).astype("<U8", copy=False)
             out["status"] = np.concatenate(statuses)
@@ -553,6 +557,9 @@ _MAX_DRAW_VALUES = 4_000_000
 #: Episodes whose draws are made together (at least; a multiple of the lanes): the draws'
 #: array operations are shared by them.
 _DRAW_GROUP = 64
+#: Episodes drawn and run per call of the compiled loop (its Python work per call, ~40 us,
+#: is shared by them; the results do not depend on it).
+_COMPILED_GROUP = 256
 #: Default most episodes in lock-step: the per-step array operations (about 10 us) are
 #: shared by the lanes, but each lane is one more controller in the caches (thesis-ch2,
 #: 2 MB L2: median step 8.2 us with 16 lanes, 9.5 us with 32, 11.6 us with 64).
