@@ -10,7 +10,9 @@ models and ball noise. A difference in any recorded array (the timings aside) fa
 
 from __future__ import annotations
 
+import contextlib
 import ctypes as C
+import dataclasses
 
 import numpy as np
 import pytest
@@ -44,7 +46,27 @@ def _wild_nominal():
                     ["scheme=nominal"])  # fmt: skip
 
 
+def _one_state_two_inputs():
+    """n = 1, m = 2 (the second input does nothing, K = [k, -0]), N = 2, Bernoulli links:
+    the terminal law u = K x is a single-column product, whose -0.0 entries NumPy writes
+    as +0.0 (an axpy into zeros); the comparison is bit for bit."""
+    from lossympc.control.design import design_from_scenario
+    from lossympc.models.lti import dlqr
+    from lossympc.scenarios import scenario_from_arrays
+
+    A, B = np.array([[1.1]]), np.array([[1.0, 0.0]])
+    Q, R = np.eye(1), np.eye(2)
+    sc = scenario_from_arrays(
+        A, B, None, scheme="tube", W=([-1e-2], [1e-2]), X=([-3.0], [3.0]),
+        U=([-2.0, -2.0], [2.0, 2.0]), Q=Q, R=R, N=2, K=dlqr(A, B, Q, R)[0], x0=[-0.5],
+        steps=20, sensor={"model": "bernoulli", "p": 0.4},
+        actuator={"model": "bernoulli", "p": 0.4},
+    )  # fmt: skip
+    return sc, design_from_scenario(sc)
+
+
 ALL_CASES = {
+    "one-state-two-inputs": _one_state_two_inputs,
     **CASES,
     "nominal-wild": _wild_nominal,
     "nominal": lambda: _problem(["scheme=nominal"]),
@@ -59,11 +81,26 @@ def case(request):
     return request.param, sc, design
 
 
-def _run(sc, design, engine, monkeypatch, episodes=range(24), seed=1):
+def _run(sc, design, engine, monkeypatch, episodes=range(24), seed=1, lanes=None):
     monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
-    runner = EpisodeRunner(sc, design)
+    runner = EpisodeRunner(sc, design, lanes=lanes)
     out = runner.run_many(seed, list(episodes))
     return runner, out
+
+
+def _assert_bits(got, want, context):
+    """Every record but the timings: same dtype and shape, floats bit for bit (a -0.0
+    against a +0.0, or another NaN, fails: ``assert_array_equal`` would not see them)."""
+    assert sorted(got) == sorted(want), context
+    for key, value in want.items():
+        if key in TIMINGS:
+            continue
+        assert got[key].dtype == value.dtype and got[key].shape == value.shape, (context, key)
+        if value.dtype == np.float64:
+            np.testing.assert_array_equal(got[key].view(np.uint64), value.view(np.uint64),
+                                          err_msg=f"{context}: {key}")  # fmt: skip
+        else:
+            np.testing.assert_array_equal(got[key], value, err_msg=f"{context}: {key}")
 
 
 #: what each case must reach, so that the comparison covers every branch of the kernel
@@ -73,20 +110,48 @@ MUST_REACH = {
     "tube-state-feedback": {"terminal", "infeasible"},
     "thesis-ch2-infeasible": {"terminal", "infeasible"},
     "coupled-4-state": {"buffer", "terminal", "infeasible"},
+    "one-state-two-inputs": {"none", "terminal"},
 }
+
+
+def test_one_runner_called_again_gives_the_same_as_python(monkeypatch):
+    """The kernel keeps per-lane state between calls: calls of other sizes, other steps,
+    an empty call and ``run`` after ``run_many`` on one runner match the Python loop."""
+    sc, design = CASES["coupled-4-state"]()
+    calls = [(1, list(range(10)), None), (2, [7, 2, 2, 0], 5), (3, [3], 1), (4, [0, 1], 0),
+             (5, [], None), (1, [9, 4], None)]  # fmt: skip
+    results = {}
+    for engine in ("python", "auto"):
+        monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
+        runner = EpisodeRunner(sc, design)
+        results[engine] = [runner.run_many(seed, eps, steps) for seed, eps, steps in calls]
+        results[engine].append({k: np.asarray(v) for k, v in runner.run(6, 3).items()
+                                if k not in ("seed", "episode")})  # fmt: skip
+    for i, (got, want) in enumerate(zip(results["auto"], results["python"], strict=True)):
+        _assert_bits(got, want, f"call {i}")
+
+
+def test_a_design_for_other_outputs_keeps_the_python_loop(monkeypatch):
+    """A design made for another sensor (2 outputs) with a scenario measuring 1: the
+    kernel, which addresses the arrays by pointer, must not run (it read and wrote past
+    their ends before this check)."""
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
+    sc, design = CASES["coupled-4-state"]()
+    one = dataclasses.replace(sc, C=sc.C[:1], V=_first_coordinate(sc.V))
+    runner = EpisodeRunner(one, design)
+    with contextlib.suppress(ValueError, ControlError):  # Python may broadcast or fail
+        runner.run_many(0, [0, 1])
+    assert runner.engine == "python"
 
 
 def test_compiled_equals_python_bit_for_bit(case, monkeypatch):
     name, sc, design = case
-    py_runner, py = _run(sc, design, "python", monkeypatch)
+    # the Python loop in lock-step on 8 lanes (array arithmetic), 24 episodes
+    py_runner, py = _run(sc, design, "python", monkeypatch, lanes=8)
     runner, got = _run(sc, design, "auto", monkeypatch)
     assert (py_runner.engine, runner.engine) == ("python", "compiled"), name
-    assert sorted(got) == sorted(py)
-    for key, want in py.items():
-        if key in TIMINGS:
-            continue
-        assert got[key].dtype == want.dtype, f"{name}: {key}"
-        np.testing.assert_array_equal(got[key], want, err_msg=f"{name}: {key}")
+    assert len(py_runner._lanes) == 8
+    _assert_bits(got, py, name)
     seen = set(got["u_source"].ravel().tolist()) | set(got["status"].ravel().tolist())
     assert MUST_REACH.get(name, {"new", "optimal"}) <= seen, name
     assert np.all(got["step_time"] > 0) and np.all(got["solve_time"] > 0)
@@ -189,3 +254,12 @@ def test_a_non_finite_estimate_raises_as_in_python(monkeypatch):
             runner.run_many(0, [0, 1])
         messages.append(str(info.value))
     assert messages[0] == messages[1]
+
+
+def _first_coordinate(V):
+    """The first coordinate of a box polytope (its projection)."""
+    from lossympc.sets.polytope import Polytope
+
+    lo, hi = (np.asarray(v)[:1] for v in V.bounding_box())
+    return Polytope.from_box(lo, hi)
+

@@ -73,8 +73,9 @@ _call_f64 = _caller(types.float64)
 @nb.njit(cache=True)
 def _mv(fns, r, c, a, x, out):  # noqa: ANN001, ANN202
     """``out = A x`` for the row-major ``r x c`` matrix at ``a``, as ``ndarray.dot``
-    computes it: ``gemv`` (row-major, no transpose) for a matrix, ``ddot`` for a single
-    row, ``A[:, 0] * x[0]`` for a single column (NumPy's scalar case)."""
+    computes it, signed zeros included: ``gemv`` (row-major, no transpose) for a matrix,
+    ``ddot`` for a single row, for a single column ``0 + A[:, 0] x[0]`` (NumPy's scalar
+    case: an axpy into zeros; a plain product when ``A`` is 1 x 1)."""
     po = _f64_at(out)
     if c == 0:
         for i in range(r):
@@ -84,10 +85,12 @@ def _mv(fns, r, c, a, x, out):  # noqa: ANN001, ANN202
                             0.0, out, np.int64(1)))  # fmt: skip
     elif c > 1:
         po[0] = _call_f64(fns[3], (c, a, np.int64(1), x, np.int64(1)))
-    else:
+    elif r == 1:  # NumPy: one number times one number
+        po[0] = _f64_at(a)[0] * _f64_at(x)[0]
+    else:  # NumPy: axpy into a zeroed buffer (so a -0.0 product comes out as +0.0)
         pa, px = _f64_at(a), _f64_at(x)
         for i in range(r):
-            po[i] = pa[i] * px[0]
+            po[i] = 0.0 + pa[i] * px[0]
 
 
 @nb.njit(cache=True)
@@ -183,7 +186,7 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
         l = j % L  # noqa: E741
         vec = _f64_at(addr[l, 0])
         dx = addr[l, 1]
-        res = _i32_at(addr[l, 2] + 32)  # DAQPResult.exitflag, .iter
+        res = _i32_at(addr[l, 2] + ints[18])  # DAQPResult.exitflag, .iter
         a_res, work, prob = addr[l, 2], addr[l, 3], addr[l, 4]
         e_base = a_est + l * 2 * F * _D  # + vi * F * _D
         p_base = a_post + l * 2 * P * _D  # + ci * P * _D

@@ -137,7 +137,8 @@ class CompiledLoop:
             [n, m, N, nz, ny, ctrl._nx0, int(of), int(ctrl._Et_rows is not None), nd, mk, na,
              lo, int(qp._no_warm), int(lanes[0].buffer._zero_on_loss), ctrl._cand.post.size,
              qp._vec.size, (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,
-             (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0],
+             (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0,
+             _result_offset()],
             dtype=np.int64,
         )  # fmt: skip
         d = qp._direct
@@ -155,8 +156,7 @@ class CompiledLoop:
         self.bufPhi = np.ascontiguousarray(buf.Phi_K)
         self.A, self.B = np.ascontiguousarray(runner.A), np.ascontiguousarray(runner.B)
         self.C = np.ascontiguousarray(runner.C) if of else np.zeros((0, n))
-        self.xhat0 = np.ascontiguousarray(runner.xhat0, dtype=float)
-        self.x0 = np.ascontiguousarray(runner.x0, dtype=float)
+        self.runner = runner  # x0 and x̂0 are read from it at each block, as the Python loop does
         self.fns = np.array(self._fns, dtype=np.int64)  # update, solve, gemv, ddot, clock
         L = len(lanes)
         self.lanes = list(lanes)
@@ -188,16 +188,28 @@ class CompiledLoop:
         ``(u_source, status)`` (``(b, steps)``; :meth:`names` makes the strings)."""
         rows = slice(start, start + b)
         dr = slice(d0, d0 + b)
-        arrays = [out[k][rows] for k in _RECORDS] + [draws.w[dr], draws.v[dr]]
-        if not all(a.flags.c_contiguous and a.dtype == np.float64 for a in arrays):
-            raise ValueError("the compiled loop needs C-contiguous float64 records and draws")
+        n, m, p = self.n, self.m, self.ny if self.ny else self.n
+        x0 = np.ascontiguousarray(self.runner.x0, dtype=float)
+        xhat0 = np.ascontiguousarray(self.runner.xhat0, dtype=float)
+        # the kernel addresses these by pointer: their layout is checked here, every call
+        want = {"x": (b, steps, n), "x_final": (b, n), "xhat": (b, steps, n),
+                "xhat_final": (b, n), "xbar": (b, steps, n), "u": (b, steps, m),
+                "y": (b, steps, p)}  # fmt: skip
+        arrays = [(out[k][rows], shape) for k, shape in want.items()]
+        arrays += [(draws.w[dr], (b, steps, n)), (x0, (n,)), (xhat0, (n,))]
+        if self.ny:
+            arrays.append((draws.v[dr], (b, steps, p)))
+        if not all(a.shape == shape and a.flags.c_contiguous and a.dtype == np.float64
+                   for a, shape in arrays):  # fmt: skip
+            raise ValueError("the compiled loop needs C-contiguous float64 records and draws "
+                             "of the runner's dimensions")
         src = np.empty((b, steps), dtype=np.int8)
         status = np.empty((b, steps), dtype=np.int64)
         err = np.zeros(2, dtype=np.int64)
         code = self._kernel.run_block(
             self.ints, self.masks, self.eps, self.fns, self.addr, self.Mt1, self.dep,
             self.W, self.Ez, self.Et, self.Mrecv, self.Mlost, self.PhiK, self.bufK,
-            self.bufPhi, self.A, self.B, self.C, self.x0, self.xhat0,
+            self.bufPhi, self.A, self.B, self.C, x0, xhat0,
             self.est, self.post, self.theta, self.xbar, self.bstore, self.bx, self.state,
             self.t, self.tmp,
             draws.s_ok[dr], draws.a_ok[dr], draws.w[dr], draws.v[dr],
@@ -257,11 +269,32 @@ def build(runner: Any, lanes: list[Any]) -> CompiledLoop | None:
             return None
         if not _same_matrices(first, c) or ln.buffer.horizon != c.N:
             return None
+    if not _fits(runner, first):
+        return None
     parts = _numba()
     if parts is None:
         return None
     loop = CompiledLoop(runner, lanes, parts)
     return loop if _products_agree(loop) else None
+
+
+def _result_offset() -> int:
+    """Byte offset of ``DAQPResult.exitflag`` (``iter`` follows it)."""
+    from lossympc.control.daqp_direct import _Result
+
+    return int(_Result.exitflag.offset)
+
+
+def _fits(runner: Any, ctrl: Any) -> bool:
+    """The runner's plant, sensor and start have the controller's dimensions (a design
+    made for another scenario may not; the Python loop then broadcasts or fails, and the
+    kernel, which addresses arrays by pointer, must not run)."""
+    n, m = ctrl.n, ctrl.m
+    ok = runner.A.shape == (n, n) and runner.B.shape == (n, m)
+    ok = ok and np.shape(runner.x0) == (n,) and np.shape(runner.xhat0) == (n,)
+    if ctrl.output_feedback:
+        ok = ok and runner.C.shape == (ctrl.observer.C.shape[0], n)
+    return ok and runner.output_feedback == ctrl.output_feedback
 
 
 def _same_matrices(a: Any, b: Any) -> bool:
@@ -281,13 +314,17 @@ def _products_agree(loop: CompiledLoop) -> bool:
     if loop.Mrecv.size:
         mats.append(loop.Mrecv)
     for M in mats:
-        for _ in range(3):
-            x = rng.standard_normal(M.shape[1]) * 10.0 ** rng.integers(-3, 3)
+        c = M.shape[1]
+        # random vectors, and -1s: with the matrices' zero entries they make -0.0 products,
+        # whose sign NumPy's routines may or may not keep (compared bit for bit)
+        xs = [rng.standard_normal(c) * 10.0 ** rng.integers(-3, 3) for _ in range(3)]
+        xs.append(-np.ones(c))
+        for x in xs:
             want = np.empty(M.shape[0])
             M.dot(x, out=want)
             got = np.empty(M.shape[0])
             loop._kernel.matvec_checked(loop.fns, np.ascontiguousarray(M), x, got)
-            if not np.array_equal(want, got):
+            if not np.array_equal(want.view(np.uint64), got.view(np.uint64)):
                 return False
     for M in list(loop.Et):  # the plan rows use ``@`` in the Python controller
         x = rng.standard_normal(M.shape[1])
