@@ -84,6 +84,12 @@ def _daqp_setting_names() -> frozenset[str]:
     return frozenset(daqp.Model().settings)
 
 
+def daqp_status(flag: int) -> str:
+    """The status string of DAQP exit flag ``flag`` (:data:`DAQP_STATUS`, else
+    ``"daqp_exitflag_<flag>"``)."""
+    return DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
+
+
 _STATUS_THETA = "infeasible (theta-only constraint)"
 _STATUS_EMPTY = "infeasible (constraints inconsistent for every theta)"
 _OSQP_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
@@ -589,7 +595,7 @@ class ParametricQP:
         else:
             iters = 0
         self._cold = True
-        return False, DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}"), iters
+        return False, daqp_status(flag), iters
 
     def _solve_affine_direct(
         self, theta1: np.ndarray
@@ -619,7 +625,7 @@ class ParametricQP:
                     self._cold = self._no_warm
                     return direct.x.copy(), "optimal", iters, direct.fval
                 self._cold = True
-                return None, DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}"), iters, math.nan
+                return None, daqp_status(flag), iters, math.nan
             model = self._model
             model.update(**(self._upd_cold if self._cold else self._upd))
             z, fval, flag, info = model.solve()
@@ -627,7 +633,7 @@ class ParametricQP:
                 self._cold = self._no_warm
                 return z, "optimal", info["iterations"], math.nan if self._f_is_zero else fval
             self._cold = True
-            status = DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
+            status = daqp_status(flag)
             return None, status, info["iterations"], math.nan
         solver = self._osqp
         if self._upd:
@@ -703,7 +709,7 @@ def solve_daqp_raw(
     ok = flag == 1
     return QPResult(
         z if ok else np.full(H.shape[0], np.nan),
-        DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}"),
+        daqp_status(flag),
         ok,
         int(info["iterations"]),
         dt,

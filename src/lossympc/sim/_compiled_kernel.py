@@ -17,8 +17,9 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-NEW, BUFFER, TERMINAL, ZERO, NONE = 0, 1, 2, 3, 4
-THETA_CODE = 1 << 20
+from lossympc.sim.compiled_loop import THETA_CODE
+
+NEW, BUFFER, TERMINAL, ZERO, NONE = 0, 1, 2, 3, 4  # Source's members, in order
 _D = 8  # bytes per float64
 
 

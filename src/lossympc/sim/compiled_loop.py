@@ -50,12 +50,11 @@ import numpy as np
 
 __all__ = ["CompiledLoop", "build", "engine_choice", "warm_up"]
 
-#: ``applied``'s and the records' code per buffer source, as ``Source`` lists them.
-NEW, BUFFER, TERMINAL, ZERO, NONE = range(5)
-#: Status code of a theta-only constraint broken (DAQP's exit flags are small integers).
-_THETA_CODE = 1 << 20
-#: Kernel return codes.
-_OK, _NONFINITE = 0, 1
+#: Status code of a theta-only constraint broken (DAQP's exit flags are small integers);
+#: the kernel's source codes are ``Source``'s members in order (new, buffer, ..., none).
+THETA_CODE = 1 << 20
+#: The kernel's return code for a non-finite estimate (0: done).
+_NONFINITE = 1
 
 
 def engine_choice() -> str:
@@ -106,17 +105,16 @@ def _numpy_blas() -> tuple[int, int] | None:
 
 
 class CompiledLoop:
-    """The compiled form of an :class:`~lossympc.sim.linear.EpisodeRunner`'s lanes.
-
-    Holds the matrices shared by the lanes (every lane's controller is built from the same
-    design by the same factory: :func:`build` checks they are equal) and, per lane, the
-    addresses of its DAQP workspace and the controller and buffer state the Python objects
-    would hold (those objects are not used, nor changed, by a compiled block).
+    """The compiled form of an :class:`~lossympc.sim.linear.EpisodeRunner`, on its lane 0:
+    the controller's matrices, the addresses of its DAQP workspace, and the controller and
+    buffer state the Python objects would hold (those objects are not used, nor changed, by
+    a compiled block). The kernel's arrays keep a lane axis, of length 1.
     """
 
-    def __init__(self, runner: Any, lanes: list[Any], parts: Any) -> None:
-        self._kernel, self._fns = parts
-        ctrl = lanes[0].ctrl
+    def __init__(self, runner: Any, parts: Any) -> None:
+        self._kernel, fns = parts
+        lane = runner._lanes[0]
+        ctrl = lane.ctrl
         qp = ctrl.mpc.qp
         n, m, N = ctrl.n, ctrl.m, ctrl.N
         nz = qp.n_z
@@ -135,7 +133,7 @@ class CompiledLoop:
         lo = (ctrl._cand.aux_dst.ctypes.data - ctrl._cand.rest.ctypes.data) // 8
         self.ints = np.array(
             [n, m, N, nz, ny, ctrl._nx0, int(of), int(ctrl._Et_rows is not None), nd, mk, na,
-             lo, int(qp._no_warm), int(lanes[0].buffer._zero_on_loss), ctrl._cand.post.size,
+             lo, int(qp._no_warm), int(lane.buffer._zero_on_loss), ctrl._cand.post.size,
              qp._vec.size, (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,
              (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0,
              _result_offset()],
@@ -151,20 +149,17 @@ class CompiledLoop:
         self.Mrecv = ctrl._M_recv if of else np.zeros((0, 0))
         self.Mlost = ctrl._M_lost
         self.PhiK = np.ascontiguousarray(ctrl.Phi_K)
-        buf = lanes[0].buffer
+        buf = lane.buffer
         self.bufK = np.ascontiguousarray(buf.K)
         self.bufPhi = np.ascontiguousarray(buf.Phi_K)
         self.A, self.B = np.ascontiguousarray(runner.A), np.ascontiguousarray(runner.B)
         self.C = np.ascontiguousarray(runner.C) if of else np.zeros((0, n))
         self.runner = runner  # x0 and x̂0 are read from it at each block, as the Python loop does
-        self.fns = np.array(self._fns, dtype=np.int64)  # update, solve, gemv, ddot, clock
-        L = len(lanes)
-        self.lanes = list(lanes)
+        self.fns = np.array(fns, dtype=np.int64)  # update, solve, gemv, ddot, clock
+        L = 1
         self.addr = np.array(
-            [[ln.ctrl.mpc.qp._vec.ctypes.data, ln.ctrl.mpc.qp._direct.x.ctypes.data,
-              C.addressof(ln.ctrl.mpc.qp._direct._res),
-              C.addressof(ln.ctrl.mpc.qp._direct._work),
-              C.addressof(ln.ctrl.mpc.qp._direct._prob)] for ln in lanes],
+            [[qp._vec.ctypes.data, d.x.ctypes.data, C.addressof(d._res),
+              C.addressof(d._work), C.addressof(d._prob)]],
             dtype=np.int64,
         )  # fmt: skip
         P = ctrl._cand.post.size
@@ -184,7 +179,7 @@ class CompiledLoop:
     def block(self, out: dict[str, np.ndarray], start: int, b: int, draws: Any, d0: int,
               steps: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """Episodes ``start..start+b-1`` of ``out`` (rows), with the draws rows
-        ``d0..d0+b-1``, one after another on the lanes in turn; returns the codes of
+        ``d0..d0+b-1``, one after another; returns the codes of
         ``(u_source, status)`` (``(b, steps)``; :meth:`names` makes the strings)."""
         rows = slice(start, start + b)
         dr = slice(d0, d0 + b)
@@ -227,54 +222,42 @@ class CompiledLoop:
     def names(src: np.ndarray, status: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``u_source`` and ``status`` as the Python loop records them, from the codes
         :meth:`block` returns."""
+        from lossympc.sim.linear import _SOURCE_NAMES
+
         return _SOURCE_NAMES[src], _status_names(status)
 
 
 def _status_names(codes: np.ndarray) -> np.ndarray:
     """The status strings of the Python loop for the kernel's codes."""
-    from lossympc.control.qp import _STATUS_THETA, DAQP_STATUS
+    from lossympc.control.qp import _STATUS_THETA, daqp_status
 
     uniq, inv = np.unique(codes, return_inverse=True)
-    names = [_STATUS_THETA if c == _THETA_CODE
-             else DAQP_STATUS.get(int(c), f"daqp_exitflag_{int(c)}") for c in uniq]  # fmt: skip
+    names = [_STATUS_THETA if c == THETA_CODE else daqp_status(int(c)) for c in uniq]
     return np.array(names, dtype=str)[inv.reshape(codes.shape)]
 
 
-#: the float records the kernel addresses by pointer (it needs them C-contiguous)
-_RECORDS = ("x", "x_final", "xhat", "xhat_final", "xbar", "u", "y")
-_SOURCE_NAMES = np.array(["new", "buffer", "terminal", "zero", "none"], dtype="<U8")
-
-
-def build(runner: Any, lanes: list[Any]) -> CompiledLoop | None:
-    """A :class:`CompiledLoop` for ``lanes`` of ``runner``, or None where the Python loop
-    must run (see the module docstring)."""
-    if engine_choice() == "python" or not lanes:
+def build(runner: Any) -> CompiledLoop | None:
+    """A :class:`CompiledLoop` of ``runner`` (an ``EpisodeRunner``), or None where the
+    Python loop must run (see the module docstring)."""
+    if engine_choice() == "python":
         return None
     from lossympc.control.controllers import CONTROLLERS, make_controller
     from lossympc.network.buffer import ActuatorBuffer
 
     if runner._factory is not make_controller:
         return None
-    kinds = tuple(CONTROLLERS.values())
-    first = lanes[0].ctrl
-    for ln in lanes:
-        c = ln.ctrl
-        if type(c) not in kinds or type(c) is not type(first):
-            return None
-        if type(ln.buffer) is not ActuatorBuffer:
-            return None
-        qp = c.mpc.qp
-        direct = getattr(qp, "_direct", None)
-        if direct is None or qp.solve_affine_into != qp._solve_affine_direct_into:
-            return None
-        if not _same_matrices(first, c) or ln.buffer.horizon != c.N:
-            return None
-    if not _fits(runner, first):
+    lane = runner._lanes[0]
+    ctrl, qp = lane.ctrl, lane.ctrl.mpc.qp
+    if type(ctrl) not in CONTROLLERS.values() or type(lane.buffer) is not ActuatorBuffer:
+        return None
+    if getattr(qp, "_direct", None) is None or lane.buffer.horizon != ctrl.N:
+        return None
+    if qp.solve_affine_into != qp._solve_affine_direct_into or not _fits(runner, ctrl):
         return None
     parts = _numba()
     if parts is None:
         return None
-    loop = CompiledLoop(runner, lanes, parts)
+    loop = CompiledLoop(runner, parts)
     return loop if _products_agree(loop) else None
 
 
@@ -295,15 +278,6 @@ def _fits(runner: Any, ctrl: Any) -> bool:
     if ctrl.output_feedback:
         ok = ok and runner.C.shape == (ctrl.observer.C.shape[0], n)
     return ok and runner.output_feedback == ctrl.output_feedback
-
-
-def _same_matrices(a: Any, b: Any) -> bool:
-    qa, qb = a.mpc.qp, b.mpc.qp
-    pairs = [(qa._Mt1, qb._Mt1), (a._W, b._W), (a._M_lost, b._M_lost), (a.Phi_K, b.Phi_K)]
-    if a._M_recv is not None:
-        pairs.append((a._M_recv, b._M_recv))
-    same = all(x.shape == y.shape and np.array_equal(x, y) for x, y in pairs)
-    return same and qa.eps == qb.eps and len(qa._runs) == len(qb._runs)
 
 
 def _products_agree(loop: CompiledLoop) -> bool:

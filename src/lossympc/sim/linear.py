@@ -277,9 +277,8 @@ class EpisodeRunner:
         self.sensor_map = AffineMap(self.C)
         self._scratches: dict[tuple[int, int], _Scratch] = {}
         self._draw_scratch: dict[tuple[int, int], _Draws] = {}
-        self._compiled: dict[tuple[int, str], Any] = {}
-        self._cdraws_built: Any = None  # CompiledDraws, False (not applicable) or None (unbuilt)
-        self._cdraws: Any = None
+        self._compiled: dict[str, tuple[Any, Any]] = {}  # engine choice -> (loop, draws)
+        self._cdraws: Any = None  # the compiled draws of the current call, or None
         self._words = np.zeros((0, len(STREAMS), 4), dtype=np.uint64)
         self._engine = ""
 
@@ -324,15 +323,19 @@ class EpisodeRunner:
         }
         # the compiled loop runs the episodes one after another on one lane; the Python
         # loop in lock-step on several
-        loop = self._compiled_loop(self._lanes[:1]) if E else None
+        loop, cdraws = self._compiled_parts()
+        if E:
+            self._engine = "python" if loop is None else "compiled"
+        else:
+            loop = None
         if loop is None:
             lanes = self._grow_lanes(E, steps)
             L = len(lanes)
             sc = self._scratch(steps, L)
         else:
             lanes, L = self._lanes[:1], 1
-        self._cdraws = self._compiled_draws()
-        if self._cdraws is not None:  # the streams' states as words, for the compiled draws
+        self._cdraws = cdraws
+        if cdraws is not None:  # the streams' states as words, for the compiled draws
             self._words = pcg64_state_words(seed, eps, len(STREAMS))
         else:
             self._streams.prepare(seed, eps)
@@ -404,28 +407,21 @@ class EpisodeRunner:
         ``""`` before the first call."""
         return self._engine
 
-    def _compiled_loop(self, lanes: list[_Lane]) -> Any:
-        """The compiled loop of these lanes (built once per lane count), or None."""
+    def _compiled_parts(self) -> tuple[Any, Any]:
+        """The compiled loop (:mod:`lossympc.sim.compiled_loop`, on lane 0's controller) and
+        the compiled draws (:mod:`lossympc.sim.compiled_draws`) of this runner, each None
+        where it does not apply; built once per ``LOSSYMPC_ENGINE`` value."""
         from lossympc.sim import compiled_loop
 
-        key = (len(lanes), compiled_loop.engine_choice())
-        if key not in self._compiled:
-            self._compiled[key] = compiled_loop.build(self, lanes)
-        loop = self._compiled[key]
-        self._engine = "python" if loop is None else "compiled"
-        return loop
+        engine = compiled_loop.engine_choice()
+        if engine not in self._compiled:
+            parts: tuple[Any, Any] = (None, None)
+            if engine != "python":
+                from lossympc.sim import compiled_draws
 
-    def _compiled_draws(self) -> Any:
-        """The compiled draws of this runner (built once), or None: the Python draws."""
-        from lossympc.sim import compiled_loop
-
-        if compiled_loop.engine_choice() == "python":
-            return None
-        if self._cdraws_built is None:
-            from lossympc.sim import compiled_draws
-
-            self._cdraws_built = compiled_draws.build(self) or False
-        return self._cdraws_built or None
+                parts = (compiled_loop.build(self), compiled_draws.build(self))
+            self._compiled[engine] = parts
+        return self._compiled[engine]
 
     def _scratch(self, steps: int, lanes: int) -> _Scratch:
         sc = self._scratches.get((steps, lanes))
