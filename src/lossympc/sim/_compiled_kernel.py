@@ -147,7 +147,7 @@ def _a(arr):  # noqa: ANN001, ANN202
     return np.int64(arr.ctypes.data)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, PhiK, bufK,  # noqa: ANN001, ANN201, PLR0912, PLR0913, PLR0915, C901
               bufPhi, A, B, Cm, x0, xhat0, est, post, theta, xbar, bstore, bx, state, t, tmp,
               s_ok, a_ok, Wd, Vd, ox, ox_final, oxh, oxh_final, oxb, ou, oy, ofeas, osolve,
