@@ -18,7 +18,8 @@ same process, with the 1-minute load average beside it (the machine is shared).
    first with an empty design cache (the design is computed and stored), then again (the
    design comes from the cache). The limit is taken from that run's own ``step_time``.
 3. ``workers``: the same campaign (fixed design, checkpointed) with ``workers=1`` and
-   ``workers=W`` (a pool of ``W`` processes forked from this one); the episodes
+   ``workers=W`` (this process and ``W - 1`` processes forked from it), after one untimed
+   campaign that warms the process up; the episodes
    (``CampaignResult.seconds``: after the pool start, to the last chunk stored and
    verified) and the whole ``run_campaign`` call (pool start and stop, merge and files
    included); CPU seconds of this process and of the worker processes (``RUSAGE_CHILDREN``:
@@ -264,6 +265,11 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
     """``pairs`` interleaved pairs of campaigns, workers=1 and workers=W (order alternating),
     each with the machine's parallel capacity measured just before it."""
     runs: list[dict[str, Any]] = []
+    # not timed: the first campaign of a process imports and warms up what every later one
+    # reuses (pandas, pyarrow, xarray, the compiled loop); without this the first pair's
+    # workers=1 run carried it and flattered the pool (2.2x instead of ~1.7x)
+    run_campaign(problem, design, tmp / "warm-up", min(episodes, 2000), 0, workers=1,
+                 progress=False)  # fmt: skip
     for r in range(pairs):
         capacity = _loop_alone_and_paired(problem, design, episodes // workers, workers)
         rows: dict[str, Any] = {"parallel_capacity": capacity}

@@ -112,9 +112,9 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
         seen["handler"] = signal.getsignal(signal.SIGINT)
         seen["threads"] = [type(t).__name__ for t in threading.enumerate()]
 
-    res = run_campaign(problem, design, tmp_path / "p", 10, 4, chunk=3, workers=2,
+    res = run_campaign(problem, design, tmp_path / "p", 10, 4, chunk=3, workers=3,
                        on_chunk=look, progress=True)  # fmt: skip
-    assert res.where == "on 2 forked worker processes"
+    assert res.where == "on 3 workers: this process and 2 forked worker processes"
     assert len(at_fork) == 2  # both children forked from here
     assert at_fork == [[], []]  # no thread started by this campaign existed at the forks
     assert "TMonitor" in seen["threads"]  # the bar's thread ran meanwhile (the check matters)
@@ -128,7 +128,9 @@ def test_the_pool_has_no_socket_its_children_ignore_sigint_and_fork_before_our_t
 
 
 def _dying_at(start_at: int, monkeypatch) -> None:
-    """Chunks starting at episode ``start_at`` end their (forked) process at once."""
+    """Chunks starting at episode ``start_at`` end their (forked) process at once (this
+    process runs chunks too: the first ones go to the children, so ``start_at=0`` is run
+    by a child)."""
     call = campaign._ChunkRunner.__call__
 
     def dying(self, seed, start, stop):
@@ -147,7 +149,7 @@ def test_a_child_that_dies_is_one_clear_error_and_resume_finishes(
 ):
     out = tmp_path / "d"
     before = children()
-    _dying_at(6, monkeypatch)
+    _dying_at(0, monkeypatch)
     with pytest.raises(CampaignError) as info:
         run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
     msg = str(info.value)
@@ -168,7 +170,7 @@ def test_cli_a_dead_worker_is_exit_status_2_in_one_line(tmp_path, capsys, monkey
     args = ["simulate", "thesis-ch2", "--out", str(out), "--episodes", "20", "--chunk", "5",
             "--workers", "2", "--set", GAINS[0], "--set", GAINS[1], "--set",
             "simulation.steps=20"]  # fmt: skip
-    _dying_at(10, monkeypatch)
+    _dying_at(0, monkeypatch)
     code = main(args)
     _, err = capsys.readouterr()
     assert code == 2, err
@@ -182,7 +184,7 @@ def test_cli_a_dead_worker_is_exit_status_2_in_one_line(tmp_path, capsys, monkey
 
 def _start_cli(out: Path, *extra: str) -> subprocess.Popen:
     args = ["simulate", "thesis-ch2", "--out", str(out), "--episodes", "200", "--seed", "9",
-            "--chunk", "2", "--workers", "2", *SETS, *extra]
+            "--chunk", "2", "--workers", "3", *SETS, *extra]
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     return subprocess.Popen([sys.executable, "-m", "lossympc.cli", *args],
                             start_new_session=True, stdout=subprocess.DEVNULL,
@@ -273,7 +275,7 @@ def test_a_pool_that_cannot_start_is_one_clear_error(tmp_path, problem, design, 
     with pytest.raises(CampaignError, match=r"could not start 2 worker processes \(.*"
                        r"Resource temporarily unavailable\); run in this process with "
                        r"--workers 1"):  # fmt: skip
-        run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
+        run_campaign(problem, design, out, 10, 4, chunk=3, workers=3)
     assert not wait_gone(children() - before, 10), "the child that did start was left"
     assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
     assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False
@@ -284,12 +286,14 @@ def test_spawned_children_give_the_same_results(tmp_path, problem, design, refer
     """Where there is no fork: spawned children unpickle the payload, store their chunks,
     same files."""
     monkeypatch.setattr(campaign, "_START_METHOD", "spawn")
-    res = run_campaign(problem, design, tmp_path / "s", 10, 4, chunk=3, workers=2)
-    assert res.where == "on 2 spawned worker processes" and res.chunks_run == 4
+    res = run_campaign(problem, design, tmp_path / "s", 10, 4, chunk=3, workers=3)
+    assert res.where == "on 3 workers: this process and 2 spawned worker processes"
+    assert res.chunks_run == 4
     assert_same(load_results(tmp_path / "s"), reference)
 
 
 def test_without_checkpoints_the_children_return_the_arrays(problem, design, reference):
     res = run_campaign(problem, design, None, 10, 4, chunk=3, workers=2, checkpoint=False)
-    assert res.where == "on 2 forked worker processes" and res.chunks_run == 4
+    assert res.where == "on 2 workers: this process and 1 forked worker process"
+    assert res.chunks_run == 4
     assert_same((res.dataset, res.summary), reference)

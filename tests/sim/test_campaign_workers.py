@@ -53,9 +53,10 @@ def _note_pid(path, what):
 
 def test_two_workers_store_their_chunks_and_match_one_worker(tmp_path, problem, design,
                                                              reference, monkeypatch):  # fmt: skip
-    """The forked children (they inherit these patches) store every chunk; the runner is
-    built once, in this process, warmed up before the fork and inherited by the children
-    (no child builds one, on any chunk)."""
+    """The forked child (it inherits these patches) and this process store the chunks they
+    ran: the child gets the first chunk, this process the next one, then whoever is free;
+    the runner is built once, in this process, warmed up before the fork and inherited by
+    the child (no child builds one, on any chunk)."""
     notes = tmp_path / "notes"
     store, init = campaign._store_chunk, campaign._ChunkRunner.__init__
     monkeypatch.setattr(campaign, "_store_chunk",
@@ -65,12 +66,14 @@ def test_two_workers_store_their_chunks_and_match_one_worker(tmp_path, problem, 
     ticks = []
     out = tmp_path / "two"
     res = run_campaign(problem, design, out, 10, 4, chunk=3, workers=2, on_chunk=ticks.append)
-    assert res.where == "on 2 forked worker processes" and res.chunks_run == 4
+    assert res.where == "on 2 workers: this process and 1 forked worker process"
+    assert res.chunks_run == 4
     lines = [ln.split() for ln in notes.read_text().splitlines()]
     stored = [int(pid) for what, pid in lines if what == "stored"]
     built = [int(pid) for what, pid in lines if what == "runner"]
-    assert len(stored) == 4 and os.getpid() not in stored  # the children, not this process
-    assert built == [os.getpid()] and len(set(stored)) <= 2  # one runner, before the fork
+    assert len(stored) == 4 and len(set(stored)) == 2  # each chunk once, by both processes
+    assert os.getpid() in stored  # this process worked too
+    assert built == [os.getpid()]  # one runner, before the fork
     assert sorted(t.chunk for t in ticks) == [0, 1, 2, 3]  # a tick per chunk, in this process
     assert [t.episodes_done for t in ticks] == sorted(t.episodes_done for t in ticks)
     assert ticks[-1].episodes_done == 10 and {t.stop - t.start for t in ticks} == {3, 1}

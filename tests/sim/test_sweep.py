@@ -239,7 +239,7 @@ def test_sweep_folder_integrity(tmp_path, capsys):
 
 def test_sweep_with_workers_forks_a_pool_per_point_and_matches_one_worker(tmp_path, capsys,
                                                                           monkeypatch):  # fmt: skip
-    """``--workers 2``: each point's campaign runs on two forked processes (no LocalCluster
+    """``--workers 2``: each point's campaign runs on this process and a forked one (no LocalCluster
     is started: it would fail here), with the same metrics as in this process."""
     from lossympc.sim import campaign
 
@@ -264,6 +264,7 @@ def test_sweep_with_workers_forks_a_pool_per_point_and_matches_one_worker(tmp_pa
                      "--workers", w, "--no-plots", "--out", str(out)])  # fmt: skip
         assert code == 0, capsys.readouterr().err
         tables[w] = pd.read_parquet(out / SWEEP_FILE).drop(columns=["seconds"])
-    assert where == ["in this process"] * 2 + ["on 2 forked worker processes"] * 2
+    assert where == (["in this process"] * 2
+                     + ["on 2 workers: this process and 1 forked worker process"] * 2)
     pd.testing.assert_frame_equal(tables["1"], tables["2"])
     assert tables["2"]["sensor_drop_rate"].iloc[1] > tables["2"]["sensor_drop_rate"].iloc[0]

@@ -13,13 +13,15 @@ holds ``j*C .. min((j+1)*C, N) - 1``), one task per chunk. Where they run:
 - ``scheduler="tcp://HOST:PORT"`` or ``"tls://HOST:PORT"`` (``tls``: CA, certificate and
   key files): an existing Dask cluster; other schemes are refused, and the connection and
   its handshake have a hard deadline (:data:`CONNECT_TIMEOUT`);
-- ``workers=W >= 2``: a pool of ``W`` worker processes of this machine
-  (:class:`concurrent.futures.ProcessPoolExecutor`), forked from this process once the
-  design is built, stopped at the end (:class:`_LocalPool`). No socket at all: parent and
-  children talk over pipes, so nothing can connect to them (the project's rule that services
-  listen on loopback and authenticate their peers has nothing to apply to). Where the
-  platform cannot fork, the children are spawned and unpickle the payload (same results,
-  slower start);
+- ``workers=W >= 2``: this process and a pool of ``W - 1`` worker processes of this
+  machine (:class:`concurrent.futures.ProcessPoolExecutor`), forked from this process once
+  the design is built, stopped at the end (:class:`_LocalPool`); each takes the next chunk
+  when it is free (:func:`_run_on_pool`), and forked children hand their chunks' numeric
+  arrays back through shared memory (:mod:`lossympc.sim.shared_results`). No socket at
+  all: parent and children talk over pipes, so nothing can connect to them (the project's
+  rule that services listen on loopback and authenticate their peers has nothing to apply
+  to). Where the platform cannot fork, the children are spawned and unpickle the payload
+  (same results, slower start);
 - ``workers=1``: in this process (no pool, no pickling; the results are identical since each
   episode depends only on ``(seed, i)``);
 - neither: in this process below :data:`LARGE_CAMPAIGN` episodes or on a one-core machine,
@@ -36,8 +38,9 @@ the design on each worker instead would cost the gain search (10 s for thesis-ch
 K/L fixed, still about 1.6 s per worker. A chunk's episodes are simulated into stacked arrays
 (:meth:`~lossympc.sim.linear.EpisodeRunner.run_many`) and its summary rows computed from them
 (:func:`~lossympc.sim.results.summary_from_arrays`). A pool child (same machine, same folders)
-stores the chunk's files itself (the checkpoint) and returns the arrays and summary rows
-over the pool's pipe; this process merges them from memory, as it does with its own chunks
+stores the chunk's files itself (the checkpoint) and hands back the arrays (shared memory
+when forked, else the pipe) and summary rows; this process merges them from memory, as it
+does with its own chunks
 (the files are read and verified only by a later ``--resume``), a tick of the progress bar
 and of ``on_chunk`` per chunk. A Dask worker (maybe on another machine) returns the
 arrays and this process writes them. A pool child that dies (killed, out of memory) ends the
@@ -445,11 +448,14 @@ class _ChunkRunner:
         return arrays, summary_from_arrays(arrays, self.scenario, self.design, seed)
 
     def warm_up(self, seed: int) -> None:
-        """Run one step of one episode (discarded): imports Numba and loads the compiled
-        loop (~0.45 s, :mod:`lossympc.sim.compiled_loop`) before the episodes are timed,
-        and before a pool forks, so that its children inherit the loaded code instead of
-        each loading it."""
-        self.runner.run_many(seed, [0], steps=1)
+        """Run one episode (discarded): imports Numba and loads the compiled loop (~0.45 s,
+        :mod:`lossympc.sim.compiled_loop`) before the episodes are timed, and before a pool
+        forks, so that its children inherit the loaded code instead of each loading it.
+        Keeps the numeric arrays' :attr:`layout`
+        (:func:`~lossympc.sim.shared_results.layout_of`)."""
+        from lossympc.sim.shared_results import layout_of
+
+        self.layout = layout_of(self.runner.run_many(seed, [0]))
 
 
 @functools.lru_cache(maxsize=16)
@@ -481,14 +487,16 @@ _START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 _child: dict[str, Any] = {}
 
 
-def _child_init(payload: Any, parent: int, runner: Any = None) -> None:
+def _child_init(payload: Any, parent: int, runner: Any = None, shared: Any = None) -> None:
     """Initializer of every pool child: ignore SIGINT (Ctrl-C reaches the whole process
     group; the parent alone handles it and stops the pool), end with the parent (process
     ``parent``; Linux: the kernel sends SIGTERM when it exits, even killed with SIGKILL, so
     no orphan is left) and keep the campaign's payload. Forked, ``payload`` is the parent's
     objects themselves (inherited, not pickled), with the parent's warmed-up chunk runner
     ``runner`` (its controller, DAQP workspace and loaded compiled loop, each child's own
-    copy); spawned, their pickled bytes, unpickled and the runner built on the first chunk."""
+    copy) and the parent's :class:`~lossympc.sim.shared_results.SharedResults` ``shared``
+    (the chunks' numeric arrays go there instead of over the pipe); spawned, their pickled
+    bytes, unpickled and the runner built on the first chunk."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         import ctypes
@@ -501,6 +509,7 @@ def _child_init(payload: Any, parent: int, runner: Any = None) -> None:
     _child["payload"] = payload
     if runner is not None:
         _child["runner"] = runner
+    _child["shared"] = shared
 
 
 def _pool_chunk(
@@ -510,10 +519,13 @@ def _pool_chunk(
     from the parent (forked) or built on its first chunk (spawned), serves every chunk (a
     pool serves one campaign). With
     ``chunk_dir`` the child stores the chunk itself (:func:`_store_chunk`: the checkpoint);
-    either way it returns the arrays and summary rows, which the parent merges as they came
-    (over the pool's pipe, ~7 MB and a few ms per 1000 thesis-ch2 episodes) instead of
-    reading the files back (~30 ms of the parent's CPU per chunk, taken from the children
-    on a machine with as many cores as children)."""
+    either way it hands the arrays and summary rows to the parent, which merges them
+    instead of reading the files back (~30 ms of the parent's CPU per chunk, taken from the
+    children on a machine with as many cores as children): forked, the numeric arrays are
+    copied into the parent's shared memory (:mod:`lossympc.sim.shared_results`) and only the
+    strings and the summary go over the pipe; spawned, all of it goes over the pipe (~7 MB
+    and ~8 ms per 1000 thesis-ch2 episodes). Returns ``(arrays sent, summary, names in
+    order or None)``, which :meth:`_LocalPool.collect` turns back into a chunk result."""
     runner = _child.get("runner")
     if runner is None:
         payload = _child["payload"]
@@ -524,7 +536,11 @@ def _pool_chunk(
     if chunk_dir is not None:
         _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
     arrays, summary = result
-    return {k: _as_bytes(v) for k, v in arrays.items()}, summary
+    shared = _child.get("shared")
+    order = None
+    if shared is not None:
+        arrays, order = shared.put(start, stop, arrays)
+    return {k: _as_bytes(v) for k, v in arrays.items()}, summary, order
 
 
 class _Latin1:
@@ -549,10 +565,9 @@ def _as_bytes(a: np.ndarray) -> Any:
     return _Latin1(a)
 
 
-def _as_text(result: Any) -> Any:
-    """A chunk result from the pipe with its :class:`_Latin1` arrays back as unicode."""
-    arrays, summary = result
-    return {k: v.text() if isinstance(v, _Latin1) else v for k, v in arrays.items()}, summary
+def _as_text(arrays: Mapping[str, Any]) -> dict[str, Any]:
+    """Arrays from the pipe with the :class:`_Latin1` ones back as unicode."""
+    return {k: v.text() if isinstance(v, _Latin1) else v for k, v in arrays.items()}
 
 
 def _parquet_warm_up() -> None:
@@ -564,6 +579,19 @@ def _parquet_warm_up() -> None:
     buf = io.BytesIO()
     pd.DataFrame({"episode": [0]}).to_parquet(buf, engine="pyarrow", index=False)
     pd.read_parquet(io.BytesIO(buf.getvalue()))
+
+
+def _release_free_heap() -> None:
+    """Give the heap's free pages back to the kernel (glibc's ``malloc_trim(0)``) before a
+    fork. Memory that is free but still mapped is shared copy-on-write with the children
+    after the fork, so the first chunks of both sides, which reuse it, each pay a page copy
+    per 4 kB; released, it comes back as zero-filled pages. On the 2-core test machine
+    (slow page faults, ~4 us each) this took the 2-worker campaign of 10,000 thesis-ch2
+    episodes from 0.615 to 0.576 s (medians of 14 runs). No-op where there is no glibc."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
 class _LocalPool:
@@ -586,18 +614,30 @@ class _LocalPool:
     handlers). The children are forked with SIGINT ignored (no window in
     which Ctrl-C could reach one) and ignore it for good (:func:`_child_init`)."""
 
-    def __init__(self, workers: int, payload: tuple[Any, Any, Any], runner: Any = None) -> None:
+    def __init__(
+        self, workers: int, payload: tuple[Any, Any, Any], runner: Any = None,
+        episodes: int = 0,
+    ) -> None:  # fmt: skip
         self.workers = workers
         self.method = _START_METHOD
         self._payload = payload if self.method == "fork" else pickle.dumps(payload)
         self._runner = runner if self.method == "fork" else None  # inherited by the children
+        #: forked: the shared memory the children copy their chunks' numeric arrays into
+        #: (rows = episodes 0 .. ``episodes``-1; needs the runner's layout, from its warm-up)
+        self.shared: Any = None
+        layout = getattr(self._runner, "layout", None)
+        if self.method == "fork" and layout and episodes > 0:
+            from lossympc.sim.shared_results import SharedResults
+
+            self.shared = SharedResults(layout, episodes)
         self._executor: Any = None
         self._processes: list[Any] = []
 
     @property
     def where(self) -> str:
         how = "forked" if self.method == "fork" else "spawned"
-        return f"on {self.workers} {how} worker process{'es' if self.workers > 1 else ''}"
+        return (f"on {self.workers + 1} workers: this process and {self.workers} {how} "
+                f"worker process{'es' if self.workers > 1 else ''}")  # fmt: skip
 
     def start(self) -> None:
         """Start the children (forked now, in this thread; spawned ones import meanwhile)."""
@@ -605,9 +645,11 @@ class _LocalPool:
 
         if self.method == "fork":
             _parquet_warm_up()  # imported once here, not once per child
+            _release_free_heap()
         self._executor = ProcessPoolExecutor(
             self.workers, mp_context=multiprocessing.get_context(self.method),
-            initializer=_child_init, initargs=(self._payload, os.getpid(), self._runner),
+            initializer=_child_init,
+            initargs=(self._payload, os.getpid(), self._runner, self.shared),
         )  # fmt: skip
         with _sigint_ignored():  # the first task starts every child (fork: all of them now)
             self._executor.submit(int)
@@ -616,6 +658,16 @@ class _LocalPool:
     def submit(self, *args: Any) -> Any:
         """Submit :func:`_pool_chunk` ``(*args)``; its future."""
         return self._executor.submit(_pool_chunk, *args)
+
+    def collect(self, start: int, stop: int, reply: tuple[Any, Any, Any]) -> tuple[dict, Any]:
+        """The chunk result ``(arrays, summary)`` of episodes ``start .. stop-1`` from the
+        reply of :func:`_pool_chunk`: the arrays sent (strings back as unicode) and, when
+        the child used the shared memory, the chunk's rows of it."""
+        sent, summary, order = reply
+        arrays = _as_text(sent)
+        if order is not None:
+            arrays = self.shared.take(start, stop, arrays, order)
+        return arrays, summary
 
     def close(self, error: bool = False) -> None:
         """Stop the pool and reap its children. After an ``error`` (Ctrl-C, a failed chunk)
@@ -666,24 +718,85 @@ def _run_on_pool(
     tick: Callable[[int, int, int], None],
     chunk_dir: Path | None,
     campaign_id: str,
+    run_here: Callable[[int, int, int], None],
 ) -> None:
-    """Run the chunks ``todo`` on ``pool``; each returned result (arrays, summary rows; the
-    child stored them in ``chunk_dir`` first, if given) goes to ``done[j]``, then ``tick``.
-    A child that dies is a :class:`CampaignError` (the chunks stored so far stay:
-    ``--resume`` continues)."""
-    from concurrent.futures import as_completed
+    """Run the chunks ``todo`` on ``pool``'s children and in this process: each child has
+    one chunk at a time (the next one is submitted as its result arrives, from the pool's
+    thread), and this process takes the next chunk not yet submitted whenever it is free
+    (``run_here(j, start, stop)``: runs, stores and records it). A child's result (arrays,
+    summary rows; the child stored them in ``chunk_dir`` first, if given) goes to
+    ``done[j]``, then ``tick``, in this thread. A child that dies is a
+    :class:`CampaignError` (the chunks stored so far stay: ``--resume`` continues).
+
+    Why this process works too: with W workers on W cores, W-1 children and this process
+    are busy, instead of W children and this process mostly waiting for them; and the
+    chunks run here pay no fork (copy-on-write faults), no transfer and no merge of a
+    child's reply. One chunk per child at a time, not a queue: a queued chunk is committed
+    to its child, so at the end this process could wait for it instead of taking it."""
+    import collections
+    from concurrent.futures import FIRST_COMPLETED
+    from concurrent.futures import wait as wait_futures
     from concurrent.futures.process import BrokenProcessPool
 
     where = None if chunk_dir is None else str(chunk_dir)
-    futures: dict[Any, tuple[int, int, int]] = {}
+    queue = collections.deque(todo)
+    lock = threading.Lock()
+    futures: dict[Any, tuple[int, int, int]] = {}  # submitted, not yet collected
+    failed: list[BaseException] = []
+
+    def feed(_: Any = None) -> None:  # this thread, then the pool's (a child's result came)
+        with lock:
+            if failed or not queue:
+                return
+            item = queue.popleft()
+            try:
+                fut = pool.submit(seed, *item, where, campaign_id)
+            except BaseException as exc:  # a broken or closing pool: seen by this thread
+                failed.append(exc)
+                return
+            futures[fut] = item
+        fut.add_done_callback(feed)
+
+    def collect(block: bool) -> None:
+        with lock:
+            pending = list(futures)
+        if not pending:
+            return
+        ready = [f for f in pending if f.done()]
+        if not ready and block:
+            ready = list(wait_futures(pending, return_when=FIRST_COMPLETED).done)
+        for fut in ready:
+            with lock:
+                j, start, stop = futures.pop(fut)
+            done[j] = pool.collect(start, stop, fut.result())
+            tick(j, start, stop)
+
     j, start, stop = todo[0]
     try:
-        for j, start, stop in todo:  # a child may die already while these are submitted
-            futures[pool.submit(seed, j, start, stop, where, campaign_id)] = (j, start, stop)
-        for fut in as_completed(futures):
-            j, start, stop = futures[fut]
-            done[j] = _as_text(fut.result())
-            tick(j, start, stop)
+        try:
+            for _ in range(pool.workers):
+                feed()
+            while True:
+                with lock:
+                    item = queue.popleft() if queue and not failed else None
+                if item is None:
+                    break
+                j, start, stop = item
+                run_here(j, start, stop)
+                tick(j, start, stop)
+                collect(block=False)
+            while True:
+                if failed:
+                    raise failed[0]
+                with lock:
+                    left = bool(futures)
+                if not left:
+                    break
+                collect(block=True)
+        except BaseException:
+            with lock:
+                failed.append(CampaignError("stopped"))  # no further chunk is submitted
+            raise
     except BrokenProcessPool:
         # the pool can notice a dead child (its pipe closed) a moment before the kernel has
         # its exit status: wait for one, briefly
@@ -1410,9 +1523,13 @@ def _run_campaign(
         pool = None
         if plan == "local":  # forked before the progress bar: no thread of ours at the fork
             size = min(workers if workers is not None else _cpus(), len(todo))
-            pool = _LocalPool(size, (scenario, design, controller_factory), run_chunk)
-            stack.enter_context(pool.running())
-            where = pool.where
+            if size > 1:  # this process is one of the workers
+                pool = _LocalPool(size - 1, (scenario, design, controller_factory), run_chunk,
+                                  episodes)  # fmt: skip
+                stack.enter_context(pool.running())
+                where = pool.where
+            else:
+                where = "in this process"
         bar = _progress(progress, episodes, sum(b - a for i, a, b in ranges if i in done))
         t0 = time.perf_counter()
         try:
@@ -1423,8 +1540,12 @@ def _run_campaign(
                 def tick(j: int, start: int, stop: int) -> None:
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
 
+                def run_here(j: int, start: int, stop: int) -> None:
+                    assert run_chunk is not None
+                    store(j, start, stop, run_chunk(seed, start, stop))
+
                 _run_on_pool(pool, seed, todo, done, tick, chunk_dir if checkpoint else None,
-                             campaign_id)  # fmt: skip
+                             campaign_id, run_here)  # fmt: skip
                 pool.close()  # the children exit (and are reaped) before the merge
             elif dask_client is None:
                 for j, start, stop in todo:  # (run_chunk is built when todo is not empty)

@@ -1,0 +1,89 @@
+"""A campaign's numeric result arrays in memory shared with the forked children of its pool.
+
+A child of the local pool (:class:`~lossympc.sim.campaign._LocalPool`, forked) copies the
+numeric and boolean arrays of each chunk it runs into rows ``start .. stop-1`` of arrays
+that this process allocated before the fork (an anonymous ``MAP_SHARED`` mapping, which
+both sides see), and sends only the rest (the string arrays, the summary rows) over the
+pool's pipe. Sending the arrays instead cost each child ~8 ms per 1000 thesis-ch2 episodes
+(pickled, written through the pipe 64 kB at a time, read and unpickled here): 0.08 s of a
+0.65 s two-worker campaign of 10,000 episodes (``benchmarks/bench_campaign.py --parts
+workers``).
+
+Safety. Chunks are disjoint row ranges, so no two children write the same bytes; this
+process reads a chunk's rows only after the child's reply for that chunk arrived (the reply
+is sent after the copy). An array whose dtype or trailing shape differs from the layout
+(none does: the layout is taken from a full episode of the same runner) is sent over the
+pipe as before. The ``episode`` column starts at -1, so rows that no child wrote fail the
+merge's check that episodes ``0 .. N-1`` are all there.
+"""
+
+from __future__ import annotations
+
+import mmap
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SharedResults", "layout_of"]
+
+_ALIGN = 64  # bytes: each array starts on a cache line
+
+
+def layout_of(arrays: Mapping[str, np.ndarray]) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
+    """The numeric and boolean arrays of a chunk result (``run_many``'s dict: leading axis
+    the episodes): ``{name: (dtype, shape after the episode axis)}``; strings and objects
+    are left out (their width can differ from chunk to chunk)."""
+    return {
+        k: (v.dtype, tuple(v.shape[1:]))
+        for k, v in arrays.items()
+        if v.dtype.kind in "biuf" and v.ndim >= 1
+    }
+
+
+class SharedResults:
+    """Arrays ``{name: (episodes, *shape)}`` of ``layout`` in one shared anonymous mapping.
+
+    Create it in the parent before the fork; children call :meth:`put`, the parent
+    :meth:`take`. ``nbytes`` is what the mapping reserves (the kernel gives pages only
+    when they are first written)."""
+
+    def __init__(
+        self, layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int
+    ) -> None:
+        offsets, total = {}, 0
+        for k, (dtype, shape) in layout.items():
+            offsets[k] = total
+            size = episodes * int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+            total += -(-size // _ALIGN) * _ALIGN
+        self.nbytes = total
+        self._map = mmap.mmap(-1, max(total, 1))  # Unix default: MAP_SHARED | MAP_ANONYMOUS
+        self.arrays: dict[str, np.ndarray] = {}
+        for k, (dtype, shape) in layout.items():
+            count = episodes * int(np.prod(shape, dtype=np.int64))
+            a = np.frombuffer(self._map, dtype=dtype, count=count, offset=offsets[k])
+            self.arrays[k] = a.reshape((episodes, *shape))
+        if "episode" in self.arrays:
+            self.arrays["episode"][:] = -1
+
+    def put(
+        self, start: int, stop: int, arrays: Mapping[str, np.ndarray]
+    ) -> tuple[dict[str, Any], tuple[str, ...]]:
+        """In a child: copy the arrays that fit the layout into rows ``start .. stop-1``;
+        returns the others (to send over the pipe) and the names in their order."""
+        rest: dict[str, Any] = {}
+        for k, v in arrays.items():
+            dst = self.arrays.get(k)
+            if dst is not None and v.dtype == dst.dtype and v.shape == (stop - start,
+                                                                        *dst.shape[1:]):
+                dst[start:stop] = v
+            else:
+                rest[k] = v
+        return rest, tuple(arrays)
+
+    def take(
+        self, start: int, stop: int, sent: Mapping[str, Any], order: tuple[str, ...]
+    ) -> dict[str, Any]:
+        """In the parent, once the child's reply arrived: the chunk's arrays in ``order``,
+        rows ``start .. stop-1`` of the shared arrays (views) or what was ``sent``."""
+        return {k: sent[k] if k in sent else self.arrays[k][start:stop] for k in order}

@@ -1,0 +1,116 @@
+"""The chunks' numeric arrays in memory shared with forked pool children
+(:mod:`lossympc.sim.shared_results`): what a child writes is what the parent reads, row for
+row, across a real fork; arrays that do not fit the layout go over the pipe; rows nobody
+wrote fail the merge's episode check; a pool chunk sends only its strings and summary.
+
+The system is not the thesis' one: coupled, open-loop unstable, 4 states, 2 outputs."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import sys
+
+import numpy as np
+import pytest
+from campaign_checks import coupled_problem
+
+from lossympc.control.design import design_from_scenario
+from lossympc.sim import campaign
+from lossympc.sim.shared_results import SharedResults, layout_of
+
+FORK = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs fork")
+
+
+@pytest.fixture(scope="module")
+def runner():
+    problem = coupled_problem()
+    return campaign._ChunkRunner(problem.scenario, design_from_scenario(problem.scenario), None)
+
+
+def _layout():
+    return {"x": (np.dtype(float), (3, 2)), "ok": (np.dtype(bool), (3,)),
+            "episode": (np.dtype(np.int64), ())}  # fmt: skip
+
+
+def _chunk(start, stop, rng):
+    e = stop - start
+    return {"x": rng.normal(size=(e, 3, 2)), "ok": rng.random((e, 3)) < 0.5,
+            "status": np.array([["solved"] * 3] * e),
+            "episode": np.arange(start, stop)}  # fmt: skip
+
+
+def test_layout_leaves_out_strings_and_keeps_trailing_shapes(runner):
+    arrays = runner.runner.run_many(0, [0, 1])
+    got = layout_of(arrays)
+    assert "u_source" not in got and "status" not in got
+    assert got["x"] == (np.dtype(float), (runner.scenario.steps, 4))
+    assert got["episode"] == (np.dtype(np.int64), ())
+    assert got["feasible"][0] == np.dtype(bool)
+
+
+def test_put_and_take_round_trip_in_order_and_send_what_does_not_fit():
+    shared = SharedResults(_layout(), 10)
+    assert (shared.arrays["episode"] == -1).all()  # unwritten rows are not episodes
+    rng = np.random.default_rng(3)
+    a = _chunk(4, 7, rng)
+    a["x"] = a["x"].astype(np.float32)  # another dtype than the layout's: sent
+    rest, order = shared.put(4, 7, a)
+    assert set(rest) == {"x", "status"} and order == ("x", "ok", "status", "episode")
+    got = shared.take(4, 7, rest, order)
+    assert list(got) == list(order)
+    for k in a:
+        np.testing.assert_array_equal(got[k], a[k])
+    assert got["x"].dtype == np.float32
+    assert (shared.arrays["episode"][:4] == -1).all() and (shared.arrays["episode"][7:] == -1).all()
+    wrong = _chunk(0, 2, rng)
+    wrong["ok"] = np.ones((2, 4), dtype=bool)  # another trailing shape: sent
+    rest, _ = shared.put(0, 2, wrong)
+    assert "ok" in rest and not shared.arrays["ok"][:2].any()
+
+
+def _child_writes(shared, start, stop, seed, q):
+    rest, order = shared.put(start, stop, _chunk(start, stop, np.random.default_rng(seed)))
+    q.put((sorted(rest), order))
+
+
+@FORK
+def test_what_forked_children_write_is_what_the_parent_reads():
+    shared = SharedResults(_layout(), 9)
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    procs = [ctx.Process(target=_child_writes, args=(shared, a, b, a, q))
+             for a, b in ((0, 4), (4, 9))]  # fmt: skip
+    for p in procs:
+        p.start()
+    replies = [q.get(timeout=30) for _ in procs]
+    for p in procs:
+        p.join(30)
+        assert p.exitcode == 0
+    assert all(rest == ["status"] for rest, _ in replies)
+    for a, b in ((0, 4), (4, 9)):
+        want = _chunk(a, b, np.random.default_rng(a))
+        for k in ("x", "ok", "episode"):
+            np.testing.assert_array_equal(shared.arrays[k][a:b], want[k])
+
+
+def test_a_pool_chunk_sends_only_strings_and_summary(runner, monkeypatch):
+    """In a (simulated) forked child: the reply carries the strings and the summary, the
+    numbers are in the shared rows, and together they are the chunk's arrays."""
+    runner.warm_up(5)
+    shared = SharedResults(runner.layout, 12)
+    monkeypatch.setitem(campaign._child, "runner", runner)
+    monkeypatch.setitem(campaign._child, "shared", shared)
+    sent, summary, order = campaign._pool_chunk(5, 1, 3, 7, None, "")
+    assert set(sent) == {"u_source", "status"}
+    pool = campaign._LocalPool.__new__(campaign._LocalPool)
+    pool.shared = shared
+    arrays, summary2 = pool.collect(3, 7, (sent, summary, order))
+    want, want_summary = runner(5, 3, 7)
+    assert list(arrays) == list(want)
+    for k, v in want.items():
+        if k in ("solve_time", "step_time"):  # clocks, not results
+            assert arrays[k].shape == v.shape
+        else:
+            np.testing.assert_array_equal(arrays[k], v)
+    assert summary2["episode"].tolist() == [3, 4, 5, 6] == want_summary["episode"].tolist()
+    assert (shared.arrays["episode"][:3] == -1).all()
