@@ -263,3 +263,43 @@ def _first_coordinate(V):
     lo, hi = (np.asarray(v)[:1] for v in V.bounding_box())
     return Polytope.from_box(lo, hi)
 
+
+
+def _status_names_by_sort(codes):
+    """The plain way: every distinct code named once, by a sort."""
+    from lossympc.control.qp import _STATUS_THETA, daqp_status
+
+    uniq, inv = np.unique(codes, return_inverse=True)
+    names = [_STATUS_THETA if c == compiled_loop.THETA_CODE else daqp_status(int(c))
+             for c in uniq]  # fmt: skip
+    return np.array(names, dtype=str)[inv.reshape(codes.shape)]
+
+
+@pytest.mark.parametrize("pool", [[1], [1, 2, -1], [1, -6, 2, -3], [1, -2, "theta"],
+                                  ["theta"], [1, 700, -1], [5, 9]])  # fmt: skip
+def test_status_names_from_the_table_equal_the_sorted_ones_width_included(pool):
+    """The table lookup against the sort, strings and dtype (the width is the longest status
+    present, so it must not grow with codes that did not occur); a spread over 64 codes
+    takes the sort itself."""
+    rng = np.random.default_rng(len(pool))
+    values = np.array([compiled_loop.THETA_CODE if c == "theta" else c for c in pool],
+                      dtype=np.int64)  # fmt: skip
+    codes = values[rng.integers(0, len(values), size=(7, 11))]
+    got = compiled_loop._status_names(codes.copy())
+    want = _status_names_by_sort(codes)
+    assert got.dtype == want.dtype and got.shape == codes.shape
+    np.testing.assert_array_equal(got, want)
+    empty = compiled_loop._status_names(np.empty((0, 11), dtype=np.int64))
+    assert empty.shape == (0, 11)
+
+
+def test_episode_indices_are_checked_at_once_or_one_by_one():
+    from lossympc.sim.linear import SimulationError, _episode_list
+
+    assert _episode_list(range(3, 7)) == [3, 4, 5, 6] and _episode_list(range(0)) == []
+    assert _episode_list(np.array([4, 0, 2])) == [4, 0, 2]
+    assert _episode_list([np.int32(2), 5]) == [2, 5]
+    for bad, shown in ((range(-2, 3), "-2"), (np.array([3, -1]), "-1"), ([1, True], "True"),
+                       ([1.0], "1.0"), (np.array([0.5]), "0.5")):  # fmt: skip
+        with pytest.raises(SimulationError, match=f"episode must be an integer >= 0; .*{shown}"):
+            _episode_list(bad)

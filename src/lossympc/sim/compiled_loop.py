@@ -228,12 +228,32 @@ class CompiledLoop:
 
 
 def _status_names(codes: np.ndarray) -> np.ndarray:
-    """The status strings of the Python loop for the kernel's codes."""
+    """The status strings of the Python loop for the kernel's codes; the string width is
+    that of the longest status present, as ``np.array(statuses)`` gives it.
+
+    DAQP's exit flags span a few small integers (plus :data:`THETA_CODE`), so the codes
+    index a table of names directly (``bincount`` says which are present); a wider spread
+    falls back to ``np.unique`` (a sort: ~2 ms per 100,000 codes, the table ~0.3 ms)."""
     from lossympc.control.qp import _STATUS_THETA, daqp_status
 
-    uniq, inv = np.unique(codes, return_inverse=True)
-    names = [_STATUS_THETA if c == THETA_CODE else daqp_status(int(c)) for c in uniq]
-    return np.array(names, dtype=str)[inv.reshape(codes.shape)]
+    def name(c: int) -> str:
+        return _STATUS_THETA if c == THETA_CODE else daqp_status(c)
+
+    if codes.size == 0:
+        return np.array([], dtype=str).reshape(codes.shape)
+    theta = codes == THETA_CODE
+    rest = codes[~theta] if theta.any() else codes
+    lo, hi = (int(rest.min()), int(rest.max())) if rest.size else (0, -1)
+    if hi - lo > 64:
+        uniq, inv = np.unique(codes, return_inverse=True)
+        names = [name(int(c)) for c in uniq]
+        return np.array(names, dtype=str)[inv.reshape(codes.shape)]
+    index = codes - lo
+    index[theta] = hi - lo + 1
+    present = np.bincount(index.ravel(), minlength=hi - lo + 2) > 0
+    table = [name(lo + i) if present[i] else "" for i in range(hi - lo + 1)]
+    table.append(_STATUS_THETA if present[-1] else "")
+    return np.array(table, dtype=str)[index]
 
 
 def build(runner: Any) -> CompiledLoop | None:

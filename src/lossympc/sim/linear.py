@@ -84,6 +84,18 @@ def _nonneg_int(value: Any, name: str) -> int:
     return int(value)
 
 
+def _episode_list(episodes: Sequence[int]) -> list[int]:
+    """``episodes`` as a list of ints >= 0 (else :class:`SimulationError` naming the first
+    bad one); a ``range`` or an integer array is checked at once, not item by item."""
+    if isinstance(episodes, range):
+        if len(episodes) == 0 or min(episodes[0], episodes[-1]) >= 0:
+            return list(episodes)
+    elif isinstance(episodes, np.ndarray) and episodes.ndim == 1 and episodes.dtype.kind in "iu":
+        if episodes.size == 0 or episodes.min() >= 0:
+            return episodes.tolist()
+    return [_nonneg_int(e, "episode") for e in episodes]
+
+
 def episode_rngs(seed: int, episode: int) -> dict[str, np.random.Generator]:
     """The generators of episode ``episode`` of base seed ``seed``, by :data:`STREAMS` name.
 
@@ -305,7 +317,7 @@ class EpisodeRunner:
         """
         steps = self.steps if steps is None else _nonneg_int(steps, "steps")
         seed = _nonneg_int(seed, "seed")
-        eps = [_nonneg_int(e, "episode") for e in episodes]
+        eps = _episode_list(episodes)
         E, n, m, p = len(eps), self.n, self.m, self.p
         out = {
             "x": np.empty((E, steps, n)),
