@@ -261,9 +261,9 @@ def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
         type=int,
         default=None,
         metavar="W",
-        help=f"run {what} on W worker processes forked from this one (pipes only, no "
-        "socket); W=1 runs in this process; default: one per core from 1000 episodes on, "
-        "else in this process",
+        help=f"run {what} on W workers: this process and W-1 worker processes forked "
+        "from it (pipes and shared memory only, no socket); W=1 runs in this process; "
+        "default: one per core from 1000 episodes on, else in this process",
     )
     where.add_argument(
         "--scheduler",

@@ -154,6 +154,7 @@ def test_a_child_that_dies_is_one_clear_error_and_resume_finishes(
         run_campaign(problem, design, out, 10, 4, chunk=3, workers=2)
     msg = str(info.value)
     assert "\n" not in msg and "worker process died (exit status 7)" in msg, msg
+    assert "while running chunk 0 (episodes 0..2);" in msg, msg  # the child's, not ours
     assert "finished so far are kept" in msg and "--resume" in msg
     assert not wait_gone(children() - before), "pool processes left running"
     assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
@@ -272,7 +273,8 @@ def test_a_pool_that_cannot_start_is_one_clear_error(tmp_path, problem, design, 
     before = children()
     monkeypatch.setattr(os, "fork", second_fails)
     out = tmp_path / "f"
-    with pytest.raises(CampaignError, match=r"could not start 2 worker processes \(.*"
+    with pytest.raises(CampaignError, match=r"could not start 2 worker processes for "
+                       r"--workers 3 \(.*"
                        r"Resource temporarily unavailable\); run in this process with "
                        r"--workers 1"):  # fmt: skip
         run_campaign(problem, design, out, 10, 4, chunk=3, workers=3)
@@ -296,4 +298,66 @@ def test_without_checkpoints_the_children_return_the_arrays(problem, design, ref
     res = run_campaign(problem, design, None, 10, 4, chunk=3, workers=2, checkpoint=False)
     assert res.where == "on 2 workers: this process and 1 forked worker process"
     assert res.chunks_run == 4
+    assert_same((res.dataset, res.summary), reference)
+
+
+def test_a_chunk_that_fails_in_a_child_raises_its_error_and_feeds_it_no_more(
+    tmp_path, problem, design, monkeypatch
+):
+    """An ordinary exception in a child's chunk (not a dead child) is raised here with its
+    own type and message, and that child is given no further chunk; this process stops
+    after the chunk it is running."""
+    notes = tmp_path / "notes"
+    call = campaign._ChunkRunner.__call__
+
+    def failing(self, seed, start, stop):
+        with open(notes, "a") as f:
+            f.write(f"{os.getpid()} {start}\n")
+        if start == 0 and os.getpid() != PARENT:
+            raise ValueError("chunk 0 broke")
+        if start == 3:  # this process's first chunk ends once the child's error is back
+            deadline = time.monotonic() + 60
+            while not any(ln.split()[1] == "0" for ln in notes.read_text().splitlines()):
+                assert time.monotonic() < deadline, "the child never ran chunk 0"
+                time.sleep(0.01)
+            time.sleep(1.0)  # its reply: pickled, through the pipe, the pool's thread
+        return call(self, seed, start, stop)
+
+    monkeypatch.setattr(campaign._ChunkRunner, "__call__", failing)
+    out = tmp_path / "f"
+    with pytest.raises(ValueError, match="chunk 0 broke"):
+        run_campaign(problem, design, out, 30, 4, chunk=3, workers=2)
+    ran = [ln.split() for ln in notes.read_text().splitlines()]
+    by_child = [int(a) for pid, a in ran if int(pid) != PARENT]
+    by_us = [int(a) for pid, a in ran if int(pid) == PARENT]
+    assert by_child == [0]  # nothing after the failure
+    assert by_us == [3]  # and this process stopped after the chunk it was running
+    assert tmp_files(out) == [] and not (out / LOCK_FILE).exists()
+    assert json.loads((out / MANIFEST_FILE).read_text())["complete"] is False
+
+
+def test_forked_children_send_numbers_through_shared_memory(problem, design, reference,
+                                                            monkeypatch):  # fmt: skip
+    """In a real forked campaign every child's reply carries only the strings and the
+    summary (the numbers are in the shared rows), and the results are those of one worker;
+    a layout that cannot be mapped falls back to the pipe, same results."""
+    replies = []
+    collect = campaign._LocalPool.collect
+
+    def spying(self, start, stop, reply):
+        replies.append((sorted(reply[0]), reply[2] is not None))
+        return collect(self, start, stop, reply)
+
+    monkeypatch.setattr(campaign._LocalPool, "collect", spying)
+    res = run_campaign(problem, design, None, 10, 4, chunk=2, workers=2, checkpoint=False)
+    assert replies and all(r == (["status", "u_source"], True) for r in replies), replies
+    assert_same((res.dataset, res.summary), reference)
+
+    def no_room(*a, **k):
+        raise OSError(12, "Cannot allocate memory")
+
+    replies.clear()
+    monkeypatch.setattr("lossympc.sim.shared_results.SharedResults.__init__", no_room)
+    res = run_campaign(problem, design, None, 10, 4, chunk=2, workers=2, checkpoint=False)
+    assert replies and all(not shared and "x" in sent for sent, shared in replies), replies
     assert_same((res.dataset, res.summary), reference)

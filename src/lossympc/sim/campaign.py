@@ -448,14 +448,18 @@ class _ChunkRunner:
         return arrays, summary_from_arrays(arrays, self.scenario, self.design, seed)
 
     def warm_up(self, seed: int) -> None:
-        """Run one episode (discarded): imports Numba and loads the compiled loop (~0.45 s,
-        :mod:`lossympc.sim.compiled_loop`) before the episodes are timed, and before a pool
-        forks, so that its children inherit the loaded code instead of each loading it.
-        Keeps the numeric arrays' :attr:`layout`
+        """Run one episode and its summary (discarded) before the episodes are timed, and
+        before a pool forks, so that its children inherit what that loads instead of each
+        loading it: Numba and the compiled loop (~0.45 s, :mod:`lossympc.sim.compiled_loop`),
+        pandas, and the summary's per-design cache (the outer bound of E + S: its LPs take
+        ~1.5 s in 4-D). Keeps the numeric arrays' :attr:`layout`
         (:func:`~lossympc.sim.shared_results.layout_of`)."""
+        from lossympc.sim.results import summary_from_arrays
         from lossympc.sim.shared_results import layout_of
 
-        self.layout = layout_of(self.runner.run_many(seed, [0]))
+        arrays = self.runner.run_many(seed, [0])
+        summary_from_arrays(arrays, self.scenario, self.design, seed)
+        self.layout = layout_of(arrays)
 
 
 @functools.lru_cache(maxsize=16)
@@ -629,7 +633,8 @@ class _LocalPool:
         if self.method == "fork" and layout and episodes > 0:
             from lossympc.sim.shared_results import SharedResults
 
-            self.shared = SharedResults(layout, episodes)
+            with contextlib.suppress(OSError):  # no room to map it: the pipe, as spawned
+                self.shared = SharedResults(layout, episodes)
         self._executor: Any = None
         self._processes: list[Any] = []
 
@@ -655,6 +660,12 @@ class _LocalPool:
             self._executor.submit(int)
         self._processes = list(getattr(self._executor, "_processes", {}).values())
 
+    def processes(self) -> list[Any]:
+        """The children: those seen at the start and any the executor started since (a
+        spawned pool starts them one by one as chunks come)."""
+        now = list((getattr(self._executor, "_processes", None) or {}).values())
+        return self._processes + [p for p in now if p not in self._processes]
+
     def submit(self, *args: Any) -> Any:
         """Submit :func:`_pool_chunk` ``(*args)``; its future."""
         return self._executor.submit(_pool_chunk, *args)
@@ -675,9 +686,8 @@ class _LocalPool:
         half-written temporaries are deleted by the campaign (:func:`_remove_temporaries`)."""
         if self._executor is None:
             return
+        self._processes = self.processes()  # with those started since (spawned) or half-way
         executor, self._executor = self._executor, None
-        if not self._processes:  # start() failed half-way: the children it did start
-            self._processes = list((getattr(executor, "_processes", None) or {}).values())
         if error:
             for p in self._processes:
                 with contextlib.suppress(Exception):
@@ -696,7 +706,9 @@ class _LocalPool:
         except OSError as exc:
             self.close(error=True)
             raise CampaignError(
-                f"could not start {self.workers} worker processes ({exc}); run in this "
+                f"could not start {self.workers} worker process"
+                f"{'es' if self.workers > 1 else ''} for --workers {self.workers + 1} "
+                f"({exc}); run in this "
                 "process with --workers 1"
             ) from None
         except BaseException:
@@ -741,69 +753,70 @@ def _run_on_pool(
     where = None if chunk_dir is None else str(chunk_dir)
     queue = collections.deque(todo)
     lock = threading.Lock()
-    futures: dict[Any, tuple[int, int, int]] = {}  # submitted, not yet collected
-    failed: list[BaseException] = []
+    futures: dict[Any, tuple[int, int, int]] = {}  # submitted to a child, not yet collected
+    stop = [False]  # no further chunk starts (an error here or in a child)
+    submit_errors: list[BaseException] = []
 
-    def feed(_: Any = None) -> None:  # this thread, then the pool's (a child's result came)
+    def feed(came: Any = None) -> None:  # this thread, then the pool's (a child's result came)
         with lock:
-            if failed or not queue:
+            if came is not None and (came.cancelled() or came.exception() is not None):
+                stop[0] = True  # the child's error is raised by this thread when collected
+            if stop[0] or not queue:
                 return
             item = queue.popleft()
             try:
                 fut = pool.submit(seed, *item, where, campaign_id)
-            except BaseException as exc:  # a broken or closing pool: seen by this thread
-                failed.append(exc)
+            except BaseException as exc:  # a broken or closing pool: raised by this thread
+                stop[0] = True
+                submit_errors.append(exc)
                 return
             futures[fut] = item
-        fut.add_done_callback(feed)
+        fut.add_done_callback(feed)  # outside the lock: runs at once if already done
 
     def collect(block: bool) -> None:
         with lock:
             pending = list(futures)
-        if not pending:
-            return
         ready = [f for f in pending if f.done()]
-        if not ready and block:
+        if not ready and block and pending:
             ready = list(wait_futures(pending, return_when=FIRST_COMPLETED).done)
         for fut in ready:
+            reply = fut.result()  # a child's error, raised here; its chunk stays in futures
             with lock:
-                j, start, stop = futures.pop(fut)
-            done[j] = pool.collect(start, stop, fut.result())
-            tick(j, start, stop)
+                j, start, stop_ = futures.pop(fut)
+            done[j] = pool.collect(start, stop_, reply)
+            tick(j, start, stop_)
 
-    j, start, stop = todo[0]
     try:
         try:
             for _ in range(pool.workers):
                 feed()
             while True:
                 with lock:
-                    item = queue.popleft() if queue and not failed else None
+                    item = queue.popleft() if queue and not stop[0] else None
                 if item is None:
                     break
-                j, start, stop = item
-                run_here(j, start, stop)
-                tick(j, start, stop)
+                run_here(*item)
+                tick(*item)
                 collect(block=False)
             while True:
-                if failed:
-                    raise failed[0]
                 with lock:
                     left = bool(futures)
                 if not left:
                     break
                 collect(block=True)
+            if submit_errors:
+                raise submit_errors[0]
         except BaseException:
             with lock:
-                failed.append(CampaignError("stopped"))  # no further chunk is submitted
+                stop[0] = True  # no further chunk is submitted
             raise
     except BrokenProcessPool:
         # the pool can notice a dead child (its pipe closed) a moment before the kernel has
         # its exit status: wait for one, briefly
         deadline = time.monotonic() + 2.0
-        while not any(p.exitcode for p in pool._processes) and time.monotonic() < deadline:
+        while not any(p.exitcode for p in pool.processes()) and time.monotonic() < deadline:
             time.sleep(0.01)
-        codes = sorted({p.exitcode for p in pool._processes if p.exitcode})
+        codes = sorted({p.exitcode for p in pool.processes() if p.exitcode})
         if any(c != -signal.SIGTERM for c in codes):  # not the ones the pool ended since
             codes = [c for c in codes if c != -signal.SIGTERM]
         how = ", ".join(f"killed by signal {-c}" if c < 0 else f"exit status {c}"
@@ -811,10 +824,14 @@ def _run_on_pool(
         how = f" ({how})" if how else ""
         kept = ("the chunks finished so far are kept; rerun with --resume to continue"
                 if chunk_dir is not None else "rerun the campaign")  # fmt: skip
-        raise CampaignError(
-            f"a worker process died{how} while running chunk {j} (episodes "
-            f"{start}..{stop - 1}) or another; {kept}"
-        ) from None
+        with lock:  # the chunks the children had when the pool broke
+            lost = sorted(futures.values())
+        msg = f"a worker process died{how}"
+        if lost:
+            j, a, b = lost[0]
+            msg += f" while running chunk {j} (episodes {a}..{b - 1})"
+            msg += " or another" if len(lost) > 1 else ""
+        raise CampaignError(f"{msg}; {kept}") from None
 
 
 # --------------------------------------------------------------------------- results
@@ -1281,7 +1298,8 @@ def run_campaign(
     episodes, seed, chunk : int, optional
         Number of episodes, base seed, episodes per chunk.
     workers : int, optional
-        Worker processes of a local pool forked from this one (1: in this process).
+        Workers on this machine: this process and ``workers - 1`` processes of a local pool
+        forked from it (1: in this process alone).
     scheduler : str, optional
         ``tcp://`` or ``tls://`` address of a running Dask scheduler.
     client : distributed.Client, optional

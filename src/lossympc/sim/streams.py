@@ -7,7 +7,7 @@ Building four such generators costs about 40 us per episode, most of it in
 same 128-bit PCG64 states for a whole batch of episodes with array operations (NumPy's
 ``SeedSequence`` hash, vectorized over episodes; then PCG64's two seeding steps) and
 puts them, one episode at a time, into four generators built once: the draws are those
-of fresh generators, bit for bit (tests/sim/test_streams.py compares them with NumPy's
+of fresh generators, bit for bit (tests/sim/test_lockstep_parts.py compares them with NumPy's
 own ``SeedSequence`` and ``PCG64`` on many seeds, small and large).
 """
 

@@ -36,9 +36,10 @@ points of a sweep over a drop probability share the design.
 
 Where the points run: with ``--scheduler`` on one Dask client for the whole sweep; on this
 machine (``--workers W >= 2``, or by default from 1000 episodes in all on a machine with
-several cores) each point's campaign runs on its own pool of ``W`` worker processes forked
-once that point's design is built (:mod:`lossympc.sim.campaign`: forking costs milliseconds,
-and the children inherit the point's design instead of receiving it pickled); quadrotor
+several cores) each point's campaign runs on this process and its own pool of ``W - 1``
+worker processes forked once that point's design is built (:mod:`lossympc.sim.campaign`:
+forking costs milliseconds, and the children inherit the point's design instead of
+receiving it pickled); quadrotor
 sweeps, whose flights run on Dask only, keep one private LocalCluster for the whole sweep.
 """
 
