@@ -536,42 +536,37 @@ def _pool_chunk(
         if isinstance(payload, bytes):
             payload = pickle.loads(payload)
         runner = _child["runner"] = _ChunkRunner(*payload)
-    result = runner(seed, start, stop)
+    arrays, summary = runner(seed, start, stop)
+    arrays = _strings_as_bytes(arrays)  # once, for the chunk file and the pipe
     if chunk_dir is not None:
-        _store_chunk(Path(chunk_dir), j, start, stop, result, campaign_id)
-    arrays, summary = result
+        _store_chunk(Path(chunk_dir), j, start, stop, (arrays, summary), campaign_id)
     shared = _child.get("shared")
     order = None
     if shared is not None:
         arrays, order = shared.put(start, stop, arrays)
-    return {k: _as_bytes(v) for k, v in arrays.items()}, summary, order
+    return arrays, summary, order
 
 
-class _Latin1:
-    """A unicode array sent over the pipe as one byte per character (its code points are
-    below 256): a quarter of the size. (NumPy's own ``astype("S")`` checks each string and
-    cost 10 ms per 50,000, more than the transfer it saves.)"""
+def _strings_as_bytes(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The arrays with the ASCII unicode ones (``u_source``, ``status``) as bytes (``S{n}``,
+    :func:`~lossympc.sim.results._ascii_bytes`: a cast, one byte a character instead of
+    four), how chunk files and the pool's pipe carry them (3 of a thesis-ch2 chunk's 7.2 MB
+    were those strings); :func:`_strings_as_text` undoes it. Others are kept as they are
+    (no result array is bytes)."""
+    from lossympc.sim.results import _ascii_bytes
 
-    def __init__(self, a: np.ndarray) -> None:
-        self.shape, self.width = a.shape, a.dtype.itemsize // 4
-        self.chars = a.view(np.uint32).astype(np.uint8)
-
-    def text(self) -> np.ndarray:
-        return self.chars.astype(np.uint32).view(f"<U{self.width}").reshape(self.shape)
-
-
-def _as_bytes(a: np.ndarray) -> Any:
-    """A unicode array as :class:`_Latin1` when it can be (:func:`_as_text` undoes it)."""
-    if a.dtype.kind != "U" or a.size == 0 or a.dtype.itemsize == 0:
-        return a
-    if int(a.view(np.uint32).max()) > 255:
-        return a
-    return _Latin1(a)
+    out = {}
+    for k, v in arrays.items():
+        raw = _ascii_bytes(v) if v.dtype.kind == "U" else None
+        out[k] = v if raw is None else raw
+    return out
 
 
-def _as_text(arrays: Mapping[str, Any]) -> dict[str, Any]:
-    """Arrays from the pipe with the :class:`_Latin1` ones back as unicode."""
-    return {k: v.text() if isinstance(v, _Latin1) else v for k, v in arrays.items()}
+def _strings_as_text(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The inverse of :func:`_strings_as_bytes`: byte-string arrays back as unicode."""
+    from lossympc.sim.results import _ascii_str
+
+    return {k: _ascii_str(v) if v.dtype.kind == "S" else v for k, v in arrays.items()}
 
 
 def _parquet_warm_up() -> None:
@@ -675,7 +670,7 @@ class _LocalPool:
         reply of :func:`_pool_chunk`: the arrays sent (strings back as unicode) and, when
         the child used the shared memory, the chunk's rows of it."""
         sent, summary, order = reply
-        arrays = _as_text(sent)
+        arrays = _strings_as_text(sent)
         if order is not None:
             arrays = self.shared.take(start, stop, arrays, order)
         return arrays, summary
@@ -754,20 +749,20 @@ def _run_on_pool(
     queue = collections.deque(todo)
     lock = threading.Lock()
     futures: dict[Any, tuple[int, int, int]] = {}  # submitted to a child, not yet collected
-    stop = [False]  # no further chunk starts (an error here or in a child)
+    halt = threading.Event()  # no further chunk starts (an error here or in a child)
     submit_errors: list[BaseException] = []
 
     def feed(came: Any = None) -> None:  # this thread, then the pool's (a child's result came)
         with lock:
             if came is not None and (came.cancelled() or came.exception() is not None):
-                stop[0] = True  # the child's error is raised by this thread when collected
-            if stop[0] or not queue:
+                halt.set()  # the child's error is raised by this thread when collected
+            if halt.is_set() or not queue:
                 return
             item = queue.popleft()
             try:
                 fut = pool.submit(seed, *item, where, campaign_id)
             except BaseException as exc:  # a broken or closing pool: raised by this thread
-                stop[0] = True
+                halt.set()
                 submit_errors.append(exc)
                 return
             futures[fut] = item
@@ -782,9 +777,9 @@ def _run_on_pool(
         for fut in ready:
             reply = fut.result()  # a child's error, raised here; its chunk stays in futures
             with lock:
-                j, start, stop_ = futures.pop(fut)
-            done[j] = pool.collect(start, stop_, reply)
-            tick(j, start, stop_)
+                j, start, stop = futures.pop(fut)
+            done[j] = pool.collect(start, stop, reply)
+            tick(j, start, stop)
 
     try:
         try:
@@ -792,7 +787,7 @@ def _run_on_pool(
                 feed()
             while True:
                 with lock:
-                    item = queue.popleft() if queue and not stop[0] else None
+                    item = queue.popleft() if queue and not halt.is_set() else None
                 if item is None:
                     break
                 run_here(*item)
@@ -807,8 +802,7 @@ def _run_on_pool(
             if submit_errors:
                 raise submit_errors[0]
         except BaseException:
-            with lock:
-                stop[0] = True  # no further chunk is submitted
+            halt.set()  # no further chunk is submitted
             raise
     except BrokenProcessPool:
         # the pool can notice a dead child (its pipe closed) a moment before the kernel has
@@ -1112,13 +1106,8 @@ def _parse_chunk(npz: bytes, pq: bytes) -> tuple[dict, Any]:
     ASCII string arrays :func:`_store_chunk` writes as bytes) come back as unicode."""
     import pandas as pd
 
-    from lossympc.sim.results import _ascii_str
-
     with np.load(io.BytesIO(npz), allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    for k, v in arrays.items():
-        if v.dtype.kind == "S":
-            arrays[k] = _ascii_str(v)
+        arrays = _strings_as_text({k: z[k] for k in z.files})
     return arrays, pd.read_parquet(io.BytesIO(pq))
 
 
@@ -1153,13 +1142,8 @@ def _store_chunk(
     written last marks the chunk as done. Returns the record. String arrays that are ASCII
     (``u_source``, ``status``) are stored as bytes (``S{n}``; :func:`_parse_chunk` turns
     them back into unicode): 3 of a thesis-ch2 chunk's 7.2 MB were those strings."""
-    from lossympc.sim.results import _ascii_bytes
-
     arrays, summary = result
-    stored = {}
-    for k, v in arrays.items():  # ASCII strings as bytes: 1 byte a character instead of 4
-        raw = _ascii_bytes(v) if v.dtype.kind == "U" else None
-        stored[k] = v if raw is None else raw
+    stored = _strings_as_bytes(arrays)  # (already bytes from a pool child: kept)
     buf = io.BytesIO()
     np.savez(buf, **stored)
     npz = buf.getbuffer()  # no copy: hashed and written from the buffer

@@ -51,18 +51,18 @@ class SharedResults:
     def __init__(
         self, layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int
     ) -> None:
-        offsets, total = {}, 0
-        for k, (dtype, shape) in layout.items():
-            offsets[k] = total
-            size = episodes * int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
-            total += -(-size // _ALIGN) * _ALIGN
-        self.nbytes = total
-        self._map = mmap.mmap(-1, max(total, 1))  # Unix default: MAP_SHARED | MAP_ANONYMOUS
-        self.arrays: dict[str, np.ndarray] = {}
+        places, total = {}, 0  # name: (offset, values)
         for k, (dtype, shape) in layout.items():
             count = episodes * int(np.prod(shape, dtype=np.int64))
-            a = np.frombuffer(self._map, dtype=dtype, count=count, offset=offsets[k])
-            self.arrays[k] = a.reshape((episodes, *shape))
+            places[k] = (total, count)
+            total += -(-count * np.dtype(dtype).itemsize // _ALIGN) * _ALIGN
+        self.nbytes = total
+        self._map = mmap.mmap(-1, max(total, 1))  # Unix default: MAP_SHARED | MAP_ANONYMOUS
+        self.arrays: dict[str, np.ndarray] = {
+            k: np.frombuffer(self._map, dtype=dtype, count=places[k][1], offset=places[k][0])
+            .reshape((episodes, *shape))
+            for k, (dtype, shape) in layout.items()
+        }
         if "episode" in self.arrays:
             self.arrays["episode"][:] = -1
 
