@@ -183,12 +183,24 @@ def test_compiled_equals_the_independent_plain_loop(case, monkeypatch):
 
 
 def test_engine_python_keeps_the_interpreted_loop(monkeypatch):
+    """100 episodes: the Python loop runs them on two lanes (64 a lane), the compiled loop
+    on lane 0 alone."""
     sc, design = _problem([])
-    runner, _ = _run(sc, design, "python", monkeypatch, episodes=[0])
-    assert runner.engine == "python"
-    runner, _ = _run(sc, design, "auto", monkeypatch, episodes=[0])
+    runner, _ = _run(sc, design, "python", monkeypatch, episodes=range(100))
+    assert runner.engine == "python" and len(runner._lanes) > 1
+    runner, _ = _run(sc, design, "auto", monkeypatch, episodes=range(100))
     assert runner.engine == "compiled"
     assert len(runner._lanes) == 1  # the compiled loop builds no extra lanes
+
+
+def test_a_kernel_cached_with_other_codes_keeps_the_python_loop(monkeypatch):
+    """Numba's cache freezes the codes the kernel read (it is keyed to the kernel's file
+    only): a status code changed elsewhere since is seen by build(), which keeps Python."""
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
+    sc, design = _problem([])
+    assert compiled_loop.build(EpisodeRunner(sc, design)) is not None
+    monkeypatch.setattr(compiled_loop, "THETA_CODE", compiled_loop.THETA_CODE + 1)
+    assert compiled_loop.build(EpisodeRunner(sc, design)) is None
 
 
 def test_runners_the_kernel_does_not_cover_keep_the_python_loop(monkeypatch):

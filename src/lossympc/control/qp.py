@@ -90,6 +90,8 @@ def daqp_status(flag: int) -> str:
     return DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
 
 
+#: The message of a ControlError for a parameter vector with NaN or inf.
+NONFINITE_THETA = "theta contains NaN or inf; pass a finite parameter vector"
 _STATUS_THETA = "infeasible (theta-only constraint)"
 _STATUS_EMPTY = "infeasible (constraints inconsistent for every theta)"
 _OSQP_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
@@ -577,7 +579,7 @@ class ParametricQP:
         t = self._t
         self._Mt1.dot(theta1, out=t)
         if not math.isfinite(t[-1]):
-            raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
+            raise ControlError(NONFINITE_THETA)
         for dst, src in self._runs:
             dst[...] = src
         if self._has_chk and self._chk_min() < -self.eps:
@@ -610,7 +612,7 @@ class ParametricQP:
     def _solve_vectors(self) -> tuple[np.ndarray | None, str, int, float]:
         t = self._t
         if not math.isfinite(t[-1]):
-            raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
+            raise ControlError(NONFINITE_THETA)
         for dst, src in self._runs:
             dst[...] = src
         if self._empty:

@@ -20,7 +20,18 @@ from numba.extending import intrinsic
 from lossympc.sim.compiled_loop import THETA_CODE
 
 NEW, BUFFER, TERMINAL, ZERO, NONE = 0, 1, 2, 3, 4  # Source's members, in order
+NONFINITE = 1  # run_block's return code: theta held NaN or inf
 _D = 8  # bytes per float64
+
+
+@nb.njit(cache=True)
+def codes():  # noqa: ANN201
+    """The codes compiled into the kernel: ``(THETA_CODE, NONFINITE, NEW, BUFFER, TERMINAL,
+    ZERO, NONE)``. Numba's disk cache is keyed to this file only and freezes the globals it
+    read, so a kernel cached before ``THETA_CODE`` (defined in ``compiled_loop``) or
+    ``Source`` changed would keep the old codes; ``compiled_loop.build`` compares these
+    with the current ones and keeps the Python loop if they differ."""
+    return (THETA_CODE, NONFINITE, NEW, BUFFER, TERMINAL, ZERO, NONE)
 
 
 def _pointer(kind: types.Type):  # noqa: ANN202 - a Numba intrinsic
@@ -151,7 +162,7 @@ def _a(arr):  # noqa: ANN001, ANN202
 def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, PhiK, bufK,  # noqa: ANN001, ANN201, PLR0912, PLR0913, PLR0915, C901
               bufPhi, A, B, Cm, x0, xhat0, est, post, theta, xbar, bstore, bx, state, t, tmp,
               s_ok, a_ok, Wd, Vd, ox, ox_final, oxh, oxh_final, oxb, ou, oy, ofeas, osolve,
-              ostep, osrc, ostatus, err):  # fmt: skip
+              ostep, osrc, ostatus):  # fmt: skip
     """Episodes ``0..b-1`` of a block (their draws and records), one after another, episode
     ``j`` on lane ``j % L`` (its DAQP workspace and state); see EpisodeRunner._block."""
     n, m, N, nz, ny, nx0 = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
@@ -237,8 +248,7 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
             # ---- ParametricQP._solve_affine_direct_into
             _mv(fns, rt, ct, a_Mt1, e, a_t)
             if not math.isfinite(pt[rt - 1]):
-                err[0], err[1] = j, k
-                return 1
+                return NONFINITE
             for i in range(nd):
                 vec[dep[i]] = pt[i]
             ok = False

@@ -53,8 +53,6 @@ __all__ = ["CompiledLoop", "build", "engine_choice", "warm_up"]
 #: Status code of a theta-only constraint broken (DAQP's exit flags are small integers);
 #: the kernel's source codes are ``Source``'s members in order (new, buffer, ..., none).
 THETA_CODE = 1 << 20
-#: The kernel's return code for a non-finite estimate (0: done).
-_NONFINITE = 1
 
 
 def engine_choice() -> str:
@@ -120,7 +118,7 @@ class CompiledLoop:
         nz = qp.n_z
         of = ctrl.output_feedback
         ny = ctrl.observer.C.shape[0] if of else 0
-        self.n, self.m, self.N, self.nz, self.ny = n, m, N, nz, ny
+        self.n, self.m, self.ny = n, m, ny
         # the QP's parameter map: t = Mt1 [x̂ | 1]; t[:nd] -> vec[dep]; then the checks, aux
         nd = sum(src.size for _dst, src in qp._runs)
         base = qp._vec.ctypes.data
@@ -176,13 +174,13 @@ class CompiledLoop:
         self.t = np.zeros(self.Mt1.shape[0])
         self.tmp = np.zeros((4, max(n, m)))
 
-    def block(self, out: dict[str, np.ndarray], start: int, b: int, draws: Any, d0: int,
+    def block(self, out: dict[str, np.ndarray], start: int, b: int, draws: Any,
               steps: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """Episodes ``start..start+b-1`` of ``out`` (rows), with the draws rows
-        ``d0..d0+b-1``, one after another; returns the codes of
+        ``0..b-1``, one after another; returns the codes of
         ``(u_source, status)`` (``(b, steps)``; :meth:`names` makes the strings)."""
         rows = slice(start, start + b)
-        dr = slice(d0, d0 + b)
+        dr = slice(0, b)
         n, m, p = self.n, self.m, self.ny if self.ny else self.n
         x0 = np.ascontiguousarray(self.runner.x0, dtype=float)
         xhat0 = np.ascontiguousarray(self.runner.xhat0, dtype=float)
@@ -200,7 +198,6 @@ class CompiledLoop:
                              "of the runner's dimensions")
         src = np.empty((b, steps), dtype=np.int8)
         status = np.empty((b, steps), dtype=np.int64)
-        err = np.zeros(2, dtype=np.int64)
         code = self._kernel.run_block(
             self.ints, self.masks, self.eps, self.fns, self.addr, self.Mt1, self.dep,
             self.W, self.Ez, self.Et, self.Mrecv, self.Mlost, self.PhiK, self.bufK,
@@ -210,12 +207,12 @@ class CompiledLoop:
             draws.s_ok[dr], draws.a_ok[dr], draws.w[dr], draws.v[dr],
             out["x"][rows], out["x_final"][rows], out["xhat"][rows], out["xhat_final"][rows],
             out["xbar"][rows], out["u"][rows], out["y"][rows], out["feasible"][rows],
-            out["solve_time"][rows], out["step_time"][rows], src, status, err,
+            out["solve_time"][rows], out["step_time"][rows], src, status,
         )  # fmt: skip
-        if code == _NONFINITE:
-            from lossympc.control.qp import ControlError
+        if code == self._kernel.NONFINITE:
+            from lossympc.control.qp import NONFINITE_THETA, ControlError
 
-            raise ControlError("theta contains NaN or inf; pass a finite parameter vector")
+            raise ControlError(NONFINITE_THETA)
         return src, status
 
     @staticmethod
@@ -275,10 +272,21 @@ def build(runner: Any) -> CompiledLoop | None:
     if qp.solve_affine_into != qp._solve_affine_direct_into or not _fits(runner, ctrl):
         return None
     parts = _numba()
-    if parts is None:
+    if parts is None or not _codes_current(parts[0]):
         return None
     loop = CompiledLoop(runner, parts)
     return loop if _products_agree(loop) else None
+
+
+def _codes_current(kernel: Any) -> bool:
+    """Whether the (maybe cached) kernel was compiled with today's codes (see
+    ``_compiled_kernel.codes``): :data:`THETA_CODE` and ``Source``'s order."""
+    from lossympc.network.buffer import Source
+    from lossympc.sim.linear import _SOURCE_CODE
+
+    order = (Source.NEW, Source.BUFFER, Source.TERMINAL, Source.ZERO, Source.NONE)
+    source = tuple(_SOURCE_CODE[s] for s in order)
+    return tuple(kernel.codes()) == (THETA_CODE, kernel.NONFINITE, *source)
 
 
 def _result_offset() -> int:

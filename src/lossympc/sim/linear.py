@@ -345,7 +345,7 @@ class EpisodeRunner:
             L = len(lanes)
             sc = self._scratch(steps, L)
         else:
-            lanes, L = self._lanes[:1], 1
+            L = 1
         self._cdraws = cdraws
         if cdraws is not None:  # the streams' states as words, for the compiled draws
             self._words = pcg64_state_words(seed, eps, len(STREAMS))
@@ -363,7 +363,7 @@ class EpisodeRunner:
             out["y_received"][g0 : g0 + g] = draws.s_ok[:g]
             out["u_received"][g0 : g0 + g] = draws.a_ok[:g]
             if loop is not None:
-                src, st = loop.block(out, g0, g, draws, 0, steps)
+                src, st = loop.block(out, g0, g, draws, steps)
                 sources.append(src)
                 statuses.append(st)
                 continue
