@@ -1,9 +1,11 @@
 """Campaign throughput against the controller-bound limit (issue 11, item 3).
 
-The limit of a scenario is ``1 / (median controller step time x steps per episode)``
-episodes per second: what the episodes would reach if nothing but the controller's online
-work (``step_time``: ``ctrl.step`` + ``ctrl.applied``, as recorded by the simulator; the
-actuator buffer is not in it) took time.
+The controller-bound limit of a scenario is ``episodes / sum(step_time)`` =
+``1 / (mean controller step time x steps per episode)`` episodes per second: what the
+episodes would reach if nothing but the controller's online work (``step_time``:
+``ctrl.step`` + ``ctrl.applied``, as recorded by the simulator; the actuator buffer is not
+in it) took time. The median-step figure ``1 / (median step x steps)`` of earlier stops is
+reported beside it (:func:`limit_of`: not a bound when the step times are skewed).
 Every figure below is given as episodes/s and as a fraction of the limit measured in the
 same process, with the 1-minute load average beside it (the machine is shared).
 
@@ -97,12 +99,13 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
     engines = ("auto", "python")
     runners, got = {}, {e: ([], [], [], [], []) for e in engines}
     before = os.environ.get("LOSSYMPC_ENGINE")
-    identical = True
+    identical = True  # else bench_loop raises
     try:
         for e in engines:
             os.environ["LOSSYMPC_ENGINE"] = e
             runners[e] = EpisodeRunner(problem.scenario, design)
-            runners[e].run_many(0, range(50))  # warm up (compiles or loads the kernel)
+            # warm up: compiles or loads the kernel; the Python loop builds all its lanes
+            runners[e].run_many(0, range(episodes))
         loads = []
         for r in range(repeats):
             arrays = {}
@@ -117,9 +120,12 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
                 rates.append(rate), limits.append(lim), fracs.append(rate / lim)
                 totals.append(total_limit_of(arrays[e]["step_time"]))
             loads.append(load())
-            identical = identical and all(
-                np.array_equal(arrays["auto"][k], v) for k, v in arrays["python"].items()
-                if k not in ("solve_time", "step_time"))  # fmt: skip
+            differ = [k for k, v in arrays["python"].items()
+                      if k not in ("solve_time", "step_time")
+                      and not np.array_equal(arrays["auto"][k], v,
+                                             equal_nan=v.dtype.kind == "f")]  # fmt: skip
+            if differ:  # (xbar is NaN where an older plan plays: NaN equals NaN here)
+                raise AssertionError(f"repeat {r}: the loops' records differ in {differ}")
     finally:
         if before is None:
             os.environ.pop("LOSSYMPC_ENGINE", None)

@@ -1,10 +1,13 @@
 """The draws of a campaign's episodes: the Python path (``EpisodeRunner._draws``) against the
 compiled one (:mod:`lossympc.sim.compiled_draws`), interleaved, medians over repeats.
 
-Per case: ``--episodes`` episodes in groups of 64, each repeat timing, in turn, the Python
-states (``EpisodeStreams.prepare``), the Python draws, the state words
-(``pcg64_state_words``) and the compiled fill. Reported per simulated step (episodes x
-steps). The compiled kernel is compiled (or loaded from Numba's cache) before timing.
+Per case: ``--episodes`` episodes, each path in the groups a campaign uses (the Python
+draws 64 episodes at a time, the compiled fill 256, both capped as ``run_many`` caps them);
+each repeat times the Python states (``EpisodeStreams.prepare``) and draws, and the state
+words (``pcg64_state_words``) and the compiled fill, the two paths in alternating order.
+Before timing, every group of both paths is compared bit for bit (the benchmark stops if
+one differs). Reported per simulated step (episodes x steps). The compiled kernel is
+compiled (or loaded from Numba's cache) before timing.
 
 Usage::
 
@@ -24,11 +27,17 @@ import numpy as np
 
 from lossympc.sim.campaign import load_problem
 from lossympc.sim.compiled_draws import build
-from lossympc.sim.linear import EpisodeRunner, _Draws
+from lossympc.sim.linear import (
+    _COMPILED_GROUP,
+    _DRAW_GROUP,
+    _MAX_DRAW_VALUES,
+    EpisodeRunner,
+    _Draws,
+)
 from lossympc.sim.streams import pcg64_state_words
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-GAINS = ("design.K=[[-5.0384, -5.1384]]", "design.L=[[-0.1134], [-0.0943]]")
+from shared_scenarios import GAINS  # noqa: E402
 
 
 def cases() -> dict[str, EpisodeRunner]:
@@ -42,28 +51,58 @@ def cases() -> dict[str, EpisodeRunner]:
     }
 
 
-def bench(runner: EpisodeRunner, episodes: int, repeat: int, group: int = 64) -> dict:
+def _groups(runner: EpisodeRunner, group: int) -> int:
+    """Episodes per group, capped as ``EpisodeRunner.run_many`` caps them."""
+    return min(group, _MAX_DRAW_VALUES // max(runner.steps * (runner.n + runner.p + 2), 1))
+
+
+def _check_same(runner: EpisodeRunner, compiled, eps: list[int], steps: int) -> None:  # noqa: ANN001
+    """Every group of the Python draws equals the compiled fill, bit for bit."""
+    runner._streams.prepare(0, eps)
+    states = pcg64_state_words(0, eps)
+    group = _groups(runner, _DRAW_GROUP)
+    out = _Draws(group, steps, runner.n, runner.p)
+    for g0 in range(0, len(eps), group):
+        g = min(group, len(eps) - g0)
+        want = runner._draws(g0, g, steps)
+        compiled.fill(states, g0, g, steps, out)
+        for name in ("s_ok", "a_ok", "w", "v")[: 4 if runner.v_sampler is not None else 3]:
+            a, b = getattr(want, name)[:g], getattr(out, name)[:g]
+            if not np.array_equal(a.view(np.uint8), b.view(np.uint8)):
+                raise AssertionError(f"draws {name} differ in the group at {g0}")
+
+
+def bench(runner: EpisodeRunner, episodes: int, repeat: int) -> dict:
     steps, eps = runner.steps, list(range(episodes))
     compiled = build(runner)
     assert compiled is not None
-    out = _Draws(group, steps, runner.n, runner.p)
-    compiled.fill(pcg64_state_words(0, eps[:1]), 0, 1, steps, out)  # compile / load
+    runner._cdraws = None  # runner._draws: the Python path
+    _check_same(runner, compiled, eps, steps)  # also compiles / loads the kernel
+    py_group, c_group = _groups(runner, _DRAW_GROUP), _groups(runner, _COMPILED_GROUP)
+    out = _Draws(c_group, steps, runner.n, runner.p)
     times: dict[str, list[float]] = {"prepare": [], "python": [], "words": [], "compiled": []}
-    for _ in range(repeat):
+
+    def python() -> None:
         t = time.perf_counter()
         runner._streams.prepare(0, eps)
         times["prepare"].append(time.perf_counter() - t)
         t = time.perf_counter()
-        for g in range(0, episodes, group):
-            runner._draws(g, min(group, episodes - g), steps)
+        for g in range(0, episodes, py_group):
+            runner._draws(g, min(py_group, episodes - g), steps)
         times["python"].append(time.perf_counter() - t)
+
+    def compiled_path() -> None:
         t = time.perf_counter()
         states = pcg64_state_words(0, eps)
         times["words"].append(time.perf_counter() - t)
         t = time.perf_counter()
-        for g in range(0, episodes, group):
-            compiled.fill(states, g, min(group, episodes - g), steps, out)
+        for g in range(0, episodes, c_group):
+            compiled.fill(states, g, min(c_group, episodes - g), steps, out)
         times["compiled"].append(time.perf_counter() - t)
+
+    for r in range(repeat):
+        for run in (python, compiled_path) if r % 2 == 0 else (compiled_path, python):
+            run()
     per_step = {k: statistics.median(v) / (episodes * steps) * 1e6 for k, v in times.items()}
     return {
         "steps": steps,

@@ -148,15 +148,20 @@ def test_advance_matches_numpy(state, inc, delta):
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 1 << 70),
        eps=st.lists(st.integers(0, 1 << 70) | st.integers(0, 50), max_size=12))  # fmt: skip
-def test_state_words_equal_the_python_ints(seed, eps):
-    """``pcg64_state_words`` holds ``pcg64_states``' states (large seeds and episodes, of
-    mixed word counts, included): catches a row or a word out of place."""
+def test_state_words_are_numpys_and_the_python_ints_join_them(seed, eps):
+    """``pcg64_state_words`` holds the states NumPy's own ``SeedSequence`` and ``PCG64``
+    give (large seeds and episodes, of mixed word counts, included: catches a hash, a
+    seeding step, a row or a word out of place), and ``pcg64_states`` the same as ints."""
     got = pcg64_state_words(seed, eps)
     assert got.shape == (len(eps), 4, 4) and got.dtype == np.uint64
-    want = pcg64_states(seed, eps)
-    for r, row in enumerate(want):
-        for j, (state, inc) in enumerate(row):
+    ints = pcg64_states(seed, eps)
+    assert len(ints) == len(eps)
+    for r, e in enumerate(eps):
+        for j in range(4):
+            ref = np.random.PCG64(np.random.SeedSequence([seed, e], spawn_key=(j,))).state
+            state, inc = ref["state"]["state"], ref["state"]["inc"]
             np.testing.assert_array_equal(got[r, j], words(state, inc)[0, 0])
+            assert ints[r][j] == (state, inc)
 
 
 # --------------------------------------------------------------------------- whole groups
@@ -176,16 +181,24 @@ def coupled():
 
 def same_as_python(runner: EpisodeRunner, seed: int, episodes: list[int], steps: int,
                    group: int = 64) -> None:  # fmt: skip
-    """Every group of ``runner._draws`` equals the compiled fill, bit for bit."""
+    """Every group of ``runner._draws`` (the Python path: ``_cdraws`` unset) equals the
+    compiled fill, bit for bit. The fill's output starts as the opposite of what it should
+    write (links False, draws NaN), so a branch that writes nothing fails, and the rows
+    past the group must stay as they were."""
     compiled = cd.build(runner)
     assert compiled is not None
+    runner._cdraws = None  # runner._draws draws in Python, whatever ran before
     runner._streams.prepare(seed, episodes)
     states = pcg64_state_words(seed, episodes)
     out = _Draws(group + 3, steps, runner.n, runner.p)  # more rows than filled
     for g0 in range(0, len(episodes), group):
         g = min(group, len(episodes) - g0)
         want = runner._draws(g0, g, steps)
+        for name, blank in (("s_ok", False), ("a_ok", False), ("w", np.nan), ("v", np.nan)):
+            getattr(out, name)[...] = blank
         compiled.fill(states, g0, g, steps, out)
+        assert not out.s_ok[g:].any() and not out.a_ok[g:].any()  # untouched
+        assert np.isnan(out.w[g:]).all()
         for name in ("s_ok", "a_ok", "w", "v"):
             a, b = getattr(want, name)[:g], getattr(out, name)[:g]
             if name in ("w", "v"):

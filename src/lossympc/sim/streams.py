@@ -119,43 +119,21 @@ def pcg64_states(
     seed: int, episodes: Sequence[int], streams: int = 4
 ) -> list[list[tuple[int, int]]]:
     """``(state, inc)`` of ``PCG64(SeedSequence([seed, i], spawn_key=(j,)))``, as Python
-    ints, for each episode ``i`` (outer list) and stream ``j < streams`` (inner list).
+    ints, for each episode ``i`` (outer list) and stream ``j < streams`` (inner list): the
+    words of :func:`pcg64_state_words` joined.
 
     ``seed`` and the episodes are ints >= 0 (validated by the caller).
     """
-    eps = [int(e) for e in episodes]
-    seed_words = _words(int(seed))
-    out: list[list[tuple[int, int]]] = [[] for _ in eps]
-    groups: dict[int, list[int]] = {}
-    if eps and max(eps) <= _M32:
-        groups[1] = list(range(len(eps)))
-    else:
-        for r, e in enumerate(eps):  # rows of equal entropy length are hashed together
-            groups.setdefault(len(_words(e)), []).append(r)
-    with np.errstate(over="ignore"):
-        for ep_len, rows in groups.items():
-            run = len(seed_words) + ep_len
-            width = max(run, _POOL) + 1  # run entropy, zero-padded to the pool, + spawn key
-            ent = np.zeros((len(rows), streams, width), dtype=np.uint32)
-            ent[:, :, : len(seed_words)] = seed_words
-            if ep_len == 1:
-                ent[:, :, len(seed_words)] = np.array([eps[r] for r in rows], np.uint32)[:, None]
-            else:
-                ent[:, :, len(seed_words) : run] = np.array(
-                    [_words(eps[r]) for r in rows], dtype=np.uint32
-                )[:, None, :]
-            ent[:, :, -1] = np.arange(streams, dtype=np.uint32)
-            v = _generate_state(_pool(ent.reshape(-1, width)))
-            hi, lo = _pcg64_seed(v[:, 0], v[:, 1], v[:, 2], v[:, 3])
-            rows_out = [((h << 64) | l_, (ih << 64) | il) for h, ih, l_, il in zip(
-                *(a.tolist() for a in (*hi, *lo)), strict=True)]  # fmt: skip
-            for g, r in enumerate(rows):
-                out[r] = rows_out[g * streams : (g + 1) * streams]
-    return out
+    w = pcg64_state_words(seed, episodes, streams).reshape(-1, 4)
+    st_hi, st_lo, inc_hi, inc_lo = (w[:, c].tolist() for c in range(4))
+    flat = [((a << 64) | b, (c << 64) | d)
+            for a, b, c, d in zip(st_hi, st_lo, inc_hi, inc_lo, strict=True)]  # fmt: skip
+    return [flat[r * streams : (r + 1) * streams] for r in range(len(flat) // max(streams, 1))]
 
 
 def pcg64_state_words(seed: int, episodes: Sequence[int], streams: int = 4) -> np.ndarray:
-    """The states of :func:`pcg64_states` as uint64 words, without Python ints:
+    """``PCG64(SeedSequence([seed, i], spawn_key=(j,)))``'s ``(state, inc)`` as uint64
+    words, for each episode ``i`` and stream ``j < streams``:
     ``(len(episodes), streams, 4)``, each ``(state_hi, state_lo, inc_hi, inc_lo)``
     (``state = state_hi * 2^64 + state_lo``, likewise ``inc``).
 
