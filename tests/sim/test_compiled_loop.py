@@ -115,8 +115,9 @@ MUST_REACH = {
 
 
 def test_one_runner_called_again_gives_the_same_as_python(monkeypatch):
-    """The kernel keeps per-lane state between calls: calls of other sizes, other steps,
-    an empty call and ``run`` after ``run_many`` on one runner match the Python loop."""
+    """One runner's kernel buffers are reused from call to call (the DAQP workspace, the
+    estimate and plan slots): calls of other sizes, other steps, an empty call and ``run``
+    after ``run_many`` on one runner match the Python loop."""
     sc, design = CASES["coupled-4-state"]()
     calls = [(1, list(range(10)), None), (2, [7, 2, 2, 0], 5), (3, [3], 1), (4, [0, 1], 0),
              (5, [], None), (1, [9, 4], None)]  # fmt: skip

@@ -160,7 +160,7 @@ def _a(arr):  # noqa: ANN001, ANN202
 
 @nb.njit(cache=True, nogil=True)
 def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, PhiK, bufK,  # noqa: ANN001, ANN201, PLR0912, PLR0913, PLR0915, C901
-              bufPhi, A, B, Cm, x0, xhat0, est, post, theta, xbar, bstore, bx, state, t, tmp,
+              bufPhi, A, B, Cm, x0, xhat0, est, post, theta, xbar, bstore, bx, t, tmp,
               s_ok, a_ok, Wd, Vd, ox, ox_final, oxh, oxh_final, oxb, ou, oy, ofeas, osolve,
               ostep, osrc, ostatus):  # fmt: skip
     """Episodes ``0..b-1`` of a block (their draws and records), one after another, episode
@@ -169,7 +169,7 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
     of, fixed = ints[6] != 0, ints[7] != 0
     nd, mk, na, lo = ints[8], ints[9], ints[10], ints[11]
     no_warm, zero_on_loss, P = ints[12] != 0, ints[13] != 0, ints[14]
-    coff, aoff = ints[16], ints[17]  # the theta-only checks and aux in t
+    coff, aoff = ints[15], ints[16]  # the theta-only checks and aux in t
     b, steps = s_ok.shape
     L = addr.shape[0]
     F = n + 1 + m + ny  # _Estimate.full = [x̂ | 1 | u | y]
@@ -198,7 +198,7 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
         l = j % L  # noqa: E741
         vec = _f64_at(addr[l, 0])
         dx = addr[l, 1]
-        res = _i32_at(addr[l, 2] + ints[18])  # DAQPResult.exitflag, .iter
+        res = _i32_at(addr[l, 2] + ints[17])  # DAQPResult.exitflag, .iter
         a_res, work, prob = addr[l, 2], addr[l, 3], addr[l, 4]
         e_base = a_est + l * 2 * F * _D  # + vi * F * _D
         p_base = a_post + l * 2 * P * _D  # + ci * P * _D
@@ -207,11 +207,14 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
         bs = a_bstore + l * S * _D
         bxl = a_bx + l * n * _D
         tmp0, tmp1, tmp2, tmp3 = a_tmp, a_tmp + tw * _D, a_tmp + 2 * tw * _D, a_tmp + 3 * tw * _D
-        # MPCController.reset, ActuatorBuffer.reset, ParametricQP.reset
-        vi, ci = state[l, 0], state[l, 1]
-        _copy(e_base + vi * F * _D, a_xhat0, n)
-        cold, pending, y_ok, cand_ok, plan_ok = True, False, False, False, False
-        p, bp = -1, -1
+        # MPCController.reset, ActuatorBuffer.reset, ParametricQP.reset. Which of the two
+        # estimate buffers is current (vi) and which plan slot is the candidate (ci) need
+        # not follow the Python objects' between episodes: every slot is written before it
+        # is read within the episode (a plan is read only after this episode's first NEW)
+        vi, ci = 0, 0
+        _copy(e_base, a_xhat0, n)
+        cold, pending, y_ok, cand_ok = True, False, False, False
+        bp = -1  # steps since the packet in the buffer (also MPCController's plan step)
         _fill(xb, np.nan, n)
         if steps == 0:
             _copy(a_oxf + j * n * _D, a_x0, n)
@@ -311,33 +314,27 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
                     _copy(uk, tmp1, m)
                     src = TERMINAL
             T2 = _now(fns, ts)
-            # ---- MPCController.applied
+            # ---- MPCController.applied (its plan step p equals the buffer's bp: both
+            # restart at NEW and advance on every later packet lost)
             if src == NEW:  # the candidate becomes the active plan
                 if fixed:
                     _copy(th_base + ci * n * _D, e, n)
                 _copy(xb, pc + x0off * _D, n)
                 ci = 1 - ci
-                p = 0
-                plan_ok = True
-            elif src == BUFFER or src == TERMINAL:
-                p += 1
-                if src == TERMINAL and p > N:
+            elif src == BUFFER or src == TERMINAL:  # (a NEW came first: there is a plan)
+                if src == TERMINAL and bp > N:
                     _mv(fns, n, n, a_PhiK, xb, tmp2)
                     _copy(xb, tmp2, n)
-                elif not plan_ok:  # _plan_row without a plan
-                    _fill(xb, np.nan, n)
-                else:  # _plan_row(p) of the plan slot (the one that is not the candidate)
+                else:  # _plan_row(bp) of the plan slot (the one that is not the candidate)
                     pl = 1 - ci
-                    _mv(fns, n, nz, a_Ez + p * n * nz * _D, p_base + pl * P * _D, tmp2)
+                    _mv(fns, n, nz, a_Ez + bp * n * nz * _D, p_base + pl * P * _D, tmp2)
                     if fixed:
-                        _mv(fns, n, n, a_Et + p * n * n * _D, th_base + pl * n * _D, tmp3)
+                        _mv(fns, n, n, a_Et + bp * n * n * _D, th_base + pl * n * _D, tmp3)
                         p2, p3 = _f64_at(tmp2), _f64_at(tmp3)
                         for i in range(n):
                             p2[i] += p3[i]
                     _copy(xb, tmp2, n)
             else:
-                if src == ZERO:
-                    p += 1
                 if cand_ok:
                     _copy(xb, pc + x0off * _D, n)
                 else:
@@ -366,5 +363,4 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
             _mv(fns, n, n + 1 + m, a_Mlost, e_base + vi * F * _D, e_base + (1 - vi) * F * _D)
             vi = 1 - vi
         _copy(_a(oxh_final) + j * n * _D, e_base + vi * F * _D, n)
-        state[l, 0], state[l, 1] = vi, ci
     return 0

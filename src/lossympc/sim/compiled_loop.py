@@ -132,7 +132,7 @@ class CompiledLoop:
         self.ints = np.array(
             [n, m, N, nz, ny, ctrl._nx0, int(of), int(ctrl._Et_rows is not None), nd, mk, na,
              lo, int(qp._no_warm), int(lane.buffer._zero_on_loss), ctrl._cand.post.size,
-             qp._vec.size, (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,
+             (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,
              (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0,
              _result_offset()],
             dtype=np.int64,
@@ -168,9 +168,6 @@ class CompiledLoop:
         self.xbar = np.zeros((L, n))
         self.bstore = np.zeros((L, N * m + m + n))
         self.bx = np.zeros((L, n))
-        # per lane, kept between episodes: which of the two estimate buffers is current
-        # (vi) and which solution slot is the candidate (ci); the rest restarts per episode
-        self.state = np.zeros((L, 2), dtype=np.int64)
         self.t = np.zeros(self.Mt1.shape[0])
         self.tmp = np.zeros((4, max(n, m)))
 
@@ -202,7 +199,7 @@ class CompiledLoop:
             self.ints, self.masks, self.eps, self.fns, self.addr, self.Mt1, self.dep,
             self.W, self.Ez, self.Et, self.Mrecv, self.Mlost, self.PhiK, self.bufK,
             self.bufPhi, self.A, self.B, self.C, x0, xhat0,
-            self.est, self.post, self.theta, self.xbar, self.bstore, self.bx, self.state,
+            self.est, self.post, self.theta, self.xbar, self.bstore, self.bx,
             self.t, self.tmp,
             draws.s_ok[dr], draws.a_ok[dr], draws.w[dr], draws.v[dr],
             out["x"][rows], out["x_final"][rows], out["xhat"][rows], out["xhat_final"][rows],
