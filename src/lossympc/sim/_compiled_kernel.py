@@ -163,20 +163,18 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
               bufPhi, A, B, Cm, x0, xhat0, est, post, theta, xbar, bstore, bx, t, tmp,
               s_ok, a_ok, Wd, Vd, ox, ox_final, oxh, oxh_final, oxb, ou, oy, ofeas, osolve,
               ostep, osrc, ostatus):  # fmt: skip
-    """Episodes ``0..b-1`` of a block (their draws and records), one after another, episode
-    ``j`` on lane ``j % L`` (its DAQP workspace and state); see EpisodeRunner._block."""
+    """Episodes ``0..b-1`` of a block (their draws and records), one after another, on the
+    runner's lane 0 (its DAQP workspace: ``addr``); see EpisodeRunner._block."""
     n, m, N, nz, ny, nx0 = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
     of, fixed = ints[6] != 0, ints[7] != 0
     nd, mk, na, lo = ints[8], ints[9], ints[10], ints[11]
     no_warm, zero_on_loss, P = ints[12] != 0, ints[13] != 0, ints[14]
     coff, aoff = ints[15], ints[16]  # the theta-only checks and aux in t
     b, steps = s_ok.shape
-    L = addr.shape[0]
     F = n + 1 + m + ny  # _Estimate.full = [x̂ | 1 | u | y]
     x0off = 0 if nx0 > 0 else nz + m + n  # _Slot.x0
     dlo, dhi = nx0, nz + m + n  # the packet's data = ActuatorBuffer's store
     Nm = N * m
-    S = Nm + m + n
     rt, ct = Mt1.shape[0], Mt1.shape[1]
     nr = W.shape[0]
     # base addresses
@@ -194,19 +192,15 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
     zeros_m = np.zeros(max(m, 1))
     a_zm = _a(zeros_m)
     pt = _f64_at(a_t)
-    for j in range(b):  # episode j of the block runs on lane j % L
-        l = j % L  # noqa: E741
-        vec = _f64_at(addr[l, 0])
-        dx = addr[l, 1]
-        res = _i32_at(addr[l, 2] + ints[17])  # DAQPResult.exitflag, .iter
-        a_res, work, prob = addr[l, 2], addr[l, 3], addr[l, 4]
-        e_base = a_est + l * 2 * F * _D  # + vi * F * _D
-        p_base = a_post + l * 2 * P * _D  # + ci * P * _D
-        th_base = a_theta + l * 2 * n * _D
-        xb = a_xbar + l * n * _D
-        bs = a_bstore + l * S * _D
-        bxl = a_bx + l * n * _D
-        tmp0, tmp1, tmp2, tmp3 = a_tmp, a_tmp + tw * _D, a_tmp + 2 * tw * _D, a_tmp + 3 * tw * _D
+    vec = _f64_at(addr[0])
+    dx = addr[1]
+    res = _i32_at(addr[2] + ints[17])  # DAQPResult.exitflag, .iter
+    a_res, work, prob = addr[2], addr[3], addr[4]
+    e_base = a_est  # + vi * F * _D
+    p_base = a_post  # + ci * P * _D
+    th_base, xb, bs, bxl = a_theta, a_xbar, a_bstore, a_bx
+    tmp0, tmp1, tmp2, tmp3 = a_tmp, a_tmp + tw * _D, a_tmp + 2 * tw * _D, a_tmp + 3 * tw * _D
+    for j in range(b):
         # MPCController.reset, ActuatorBuffer.reset, ParametricQP.reset. Which of the two
         # estimate buffers is current (vi) and which plan slot is the candidate (ci) need
         # not follow the Python objects' between episodes: every slot is written before it

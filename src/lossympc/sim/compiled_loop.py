@@ -106,7 +106,7 @@ class CompiledLoop:
     """The compiled form of an :class:`~lossympc.sim.linear.EpisodeRunner`, on its lane 0:
     the controller's matrices, the addresses of its DAQP workspace, and the controller and
     buffer state the Python objects would hold (those objects are not used, nor changed, by
-    a compiled block). The kernel's arrays keep a lane axis, of length 1.
+    a compiled block).
     """
 
     def __init__(self, runner: Any, parts: Any) -> None:
@@ -154,20 +154,19 @@ class CompiledLoop:
         self.C = np.ascontiguousarray(runner.C) if of else np.zeros((0, n))
         self.runner = runner  # x0 and x̂0 are read from it at each block, as the Python loop does
         self.fns = np.array(fns, dtype=np.int64)  # update, solve, gemv, ddot, clock
-        L = 1
         self.addr = np.array(
-            [[qp._vec.ctypes.data, d.x.ctypes.data, C.addressof(d._res),
-              C.addressof(d._work), C.addressof(d._prob)]],
+            [qp._vec.ctypes.data, d.x.ctypes.data, C.addressof(d._res),
+             C.addressof(d._work), C.addressof(d._prob)],
             dtype=np.int64,
         )  # fmt: skip
         P = ctrl._cand.post.size
-        self.est = np.zeros((L, 2, n + 1 + m + ny))
-        self.est[:, :, n] = 1.0
-        self.post = np.zeros((L, 2, P))
-        self.theta = np.zeros((L, 2, n))
-        self.xbar = np.zeros((L, n))
-        self.bstore = np.zeros((L, N * m + m + n))
-        self.bx = np.zeros((L, n))
+        self.est = np.zeros((2, n + 1 + m + ny))  # two estimate buffers [x̂ | 1 | u | y]
+        self.est[:, n] = 1.0
+        self.post = np.zeros((2, P))  # two solution slots: the candidate and the plan
+        self.theta = np.zeros((2, n))
+        self.xbar = np.zeros(n)
+        self.bstore = np.zeros(N * m + m + n)
+        self.bx = np.zeros(n)
         self.t = np.zeros(self.Mt1.shape[0])
         self.tmp = np.zeros((4, max(n, m)))
 
