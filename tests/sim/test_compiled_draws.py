@@ -345,3 +345,17 @@ def test_fill_checks_its_arguments(thesis):
         compiled.fill(states, 2, 4, 50, out)
     with pytest.raises(ValueError, match="C-contiguous"):
         compiled.fill(states, 0, 4, 40, out)
+
+
+def test_constants_that_drift_from_the_python_paths_keep_the_python_draws(thesis, monkeypatch):
+    """The kernel's copies of Bounded's chunk sizes and PCG64's multiplier are compared with
+    the Python paths' at build: a change on one side only keeps the Python draws."""
+    from lossympc.network import channels
+    from lossympc.sim import streams
+
+    assert cd.build(thesis) is not None
+    monkeypatch.setattr(channels, "_MAX_CHUNK", channels._MAX_CHUNK * 2)
+    assert cd.build(thesis) is None
+    monkeypatch.undo()
+    monkeypatch.setattr(streams, "_PCG_MULT", streams._PCG_MULT + 2)
+    assert cd.build(thesis) is None

@@ -47,7 +47,7 @@ _MULT_LO = _U(4865540595714422341)
 _S11, _S32, _S58, _S63, _S64 = _U(11), _U(32), _U(58), _U(63), _U(64)
 _ONE, _ZERO = _U(1), _U(0)
 _TWO_M53 = 1.0 / 9007199254740992.0
-_MAX_CHUNK = 1 << 16  # Bounded's chunks of runs: 64, 128, ... up to this
+_FIRST_CHUNK, _MAX_CHUNK = 64, 1 << 16  # Bounded's chunks of runs: 64, 128, ... up to this
 
 
 def _njit(func: Any) -> Any:
@@ -175,7 +175,7 @@ def _channel(kind: int, ipar: np.ndarray, fpar: np.ndarray, g: np.ndarray, steps
     # A chunk is size received-run draws, then size dropout-run draws, one 64-bit output
     # each (the search method): run i's lengths are drawn from g (the chunk's start) and
     # gd (g advanced by size) as far as the pattern needs them.
-    pos, size = 0, 64
+    pos, size = 0, _FIRST_CHUNK
     while True:
         gd[:] = g
         _advance(gd, size)
@@ -290,7 +290,6 @@ class CompiledDraws:
         v: SamplerParams,
     ) -> None:
         self._args = (*sensor, *actuator, *w, *v)
-        self.has_v = v[0] != _NONE
 
     def fill(self, states: np.ndarray, start: int, count: int, steps: int, out: Any) -> None:
         """Rows ``:count`` of ``out`` (a ``_Draws``: ``s_ok``, ``a_ok`` (>= count, steps)
@@ -312,10 +311,25 @@ class CompiledDraws:
               *arrays)  # fmt: skip
 
 
+def _constants_agree() -> bool:
+    """The kernels' copies of the Python paths' constants (kept in this file: Numba's disk
+    cache is keyed to it and freezes the globals it read, so constants imported from
+    elsewhere could go stale) still equal them: PCG64's multiplier and word mask
+    (:mod:`~lossympc.sim.streams`), Bounded's chunk sizes (:mod:`~lossympc.network.channels`)."""
+    from lossympc.network import channels
+    from lossympc.sim import streams
+
+    return (
+        (int(_MULT_HI) << 64) + int(_MULT_LO) == streams._PCG_MULT
+        and int(_M32) == streams._M32
+        and (_FIRST_CHUNK, _MAX_CHUNK) == (channels._FIRST_CHUNK, channels._MAX_CHUNK)
+    )
+
+
 def build(runner: Any) -> CompiledDraws | None:
     """The compiled draws of ``runner`` (an ``EpisodeRunner``), or None when one of its
     channels or sets is drawn otherwise (see the module docstring) or Numba is missing."""
-    if numba is None:
+    if numba is None or not _constants_agree():
         return None
     sensor, actuator = channel_params(runner.sensor), channel_params(runner.actuator)
     w, v = sampler_params(runner.w_sampler), sampler_params(runner.v_sampler)
