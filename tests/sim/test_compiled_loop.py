@@ -23,7 +23,7 @@ from lossympc.control.controllers import make_controller
 from lossympc.control.qp import ControlError
 from lossympc.sim import compiled_loop
 from lossympc.sim.campaign import load_problem
-from lossympc.sim.linear import EpisodeRunner
+from lossympc.sim.linear import EpisodeRunner, SimulationError
 
 pytest.importorskip("numba")
 
@@ -132,14 +132,25 @@ def test_one_runner_called_again_gives_the_same_as_python(monkeypatch):
         _assert_bits(got, want, f"call {i}")
 
 
-def test_a_design_for_other_outputs_keeps_the_python_loop(monkeypatch):
-    """A design made for another sensor (2 outputs) with a scenario measuring 1: the
-    kernel, which addresses the arrays by pointer, must not run (it read and wrote past
-    their ends before this check)."""
+def test_a_design_for_other_outputs_is_refused(monkeypatch):
+    """A design made for another sensor (2 outputs) with a scenario measuring 1: refused
+    when the runner is built (the Python loop broadcast it silently; the kernel, which
+    addresses the arrays by pointer, read and wrote past their ends before it was kept
+    from running)."""
     monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
     sc, design = CASES["coupled-4-state"]()
     one = dataclasses.replace(sc, C=sc.C[:1], V=_first_coordinate(sc.V))
-    runner = EpisodeRunner(one, design)
+    with pytest.raises(SimulationError, match="observer reads 2 outputs.*gives 1"):
+        EpisodeRunner(one, design)
+
+
+def test_the_kernel_keeps_off_a_runner_changed_after_its_build(monkeypatch):
+    """The kernel's own guard (``_fits``), for a runner whose plant was replaced after the
+    build check: the Python loop runs instead."""
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
+    sc, design = CASES["coupled-4-state"]()
+    runner = EpisodeRunner(sc, design)
+    runner.C = runner.C[:1]
     with contextlib.suppress(ValueError, ControlError):  # Python may broadcast or fail
         runner.run_many(0, [0, 1])
     assert runner.engine == "python"

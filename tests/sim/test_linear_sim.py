@@ -271,3 +271,26 @@ def test_leading_actuator_loss_and_trace_channels(thesis):
     # no plan applied yet: x̄ is the controller's current solution, inside the tube
     assert np.isfinite(ds.xbar.values[0, 0]).all()
     assert (summary.dev_outside_S == 0).all() and (summary.infeasible_steps == 0).all()
+
+
+def test_a_design_for_another_plant_is_refused(thesis):
+    """A runner whose scenario and design disagree in a dimension names it (before, the
+    Python loop broadcast a wrong-sized start or sensor silently, or failed in NumPy)."""
+    import dataclasses
+
+    sc, d = thesis
+    four = dataclasses.replace(sc, A=np.eye(4), B=np.ones((4, 1)), C=np.ones((1, 4)),
+                               x0=np.zeros(4), e0=np.zeros(4),
+                               W=Polytope.from_box(-np.ones(4), np.ones(4)))  # fmt: skip
+    with pytest.raises(SimulationError, match="design is for a plant of 2 states and 1 "
+                                              "inputs; the scenario's has 4 and 1"):  # fmt: skip
+        EpisodeRunner(four, d)
+    with pytest.raises(SimulationError, match=r"x0 has shape \(3,\); the plant has 2"):
+        EpisodeRunner(dataclasses.replace(sc, x0=np.zeros(3)), d)
+    with pytest.raises(SimulationError, match=r"system.C has shape \(1, 3\)"):
+        EpisodeRunner(dataclasses.replace(sc, C=np.ones((1, 3))), d)
+    with pytest.raises(SimulationError, match=r"system.A has shape \(2, 3\)"):
+        EpisodeRunner(dataclasses.replace(sc, A=np.ones((2, 3))), d)
+    with pytest.raises(SimulationError, match="sets.W is a set in 1 dimensions; it must have 2"):
+        EpisodeRunner(dataclasses.replace(sc, W=Polytope.from_box([-1.0], [1.0])), d)
+    EpisodeRunner(sc, d)  # the scenario it was designed for

@@ -160,6 +160,7 @@ class MPCController:
             if tube_mode
             else [np.ascontiguousarray(mpc.Et[i * n : (i + 1) * n]) for i in range(N + 1)]
         )
+        self._Et_x = np.empty(n)  # Et_p x̂_j, by the same BLAS call as Ez_p z
         self._cand = _Slot(N, n, m, nz, nx0, lo, hi)  # the current solution
         self._plan = _Slot(N, n, m, nz, nx0, lo, hi)  # the active plan (last "new" ack)
         # estimate: v = [x̂ | u | y] (two, alternating), x̂+ = [A1 B -L] v or [A B] v[:n+m]
@@ -284,7 +285,8 @@ class MPCController:
         else:
             self._Ez_rows[p].dot(plan.z, out=out)
             if self._Et_rows is not None:
-                out += self._Et_rows[p] @ plan.theta
+                self._Et_rows[p].dot(plan.theta, out=self._Et_x)
+                out += self._Et_x
         self._xbar = out
 
     def applied(self, u: np.ndarray, source: Source | str) -> None:

@@ -324,10 +324,6 @@ def _products_agree(loop: CompiledLoop) -> bool:
             loop._kernel.matvec_checked(loop.fns, np.ascontiguousarray(M), x, got)
             if not np.array_equal(want.view(np.uint64), got.view(np.uint64)):
                 return False
-    for M in list(loop.Et):  # the plan rows use ``@`` in the Python controller
-        x = rng.standard_normal(M.shape[1])
-        if not np.array_equal(M @ x, M.dot(x)):
-            return False
     return math.isfinite(loop.eps)
 
 

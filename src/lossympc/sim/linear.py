@@ -214,6 +214,44 @@ class SetSampler:
         return out
 
 
+def _check_dimensions(runner: Any, ctrl: Any) -> None:
+    """The scenario's plant (``A`` n x n, ``B`` n x m), sensor (``C`` p x n), start
+    (``x0``, ``e0``: n), disturbance sets (``W``: n, ``V``: p) and the controller's
+    dimensions agree; else a
+    :class:`SimulationError` naming the first that does not. A design made for another
+    scenario would otherwise broadcast silently in the Python loop (a 1-output sensor
+    against a 2-output observer) or fail deep inside it."""
+    n, m = runner.n, runner.m
+    if runner.A.shape != (n, n):
+        raise SimulationError(f"system.A has shape {runner.A.shape}; with B of shape "
+                              f"{runner.B.shape} it must be ({n}, {n})")  # fmt: skip
+    for name, v in (("x0", runner.x0), ("e0", runner.e0)):
+        if v.shape != (n,):
+            raise SimulationError(f"{name} has shape {v.shape}; the plant has {n} states: "
+                                  f"give {n} entries")  # fmt: skip
+    if runner.C.shape[1:] != (n,):
+        raise SimulationError(f"system.C has shape {runner.C.shape}; the plant has {n} "
+                              f"states: C must have {n} columns")  # fmt: skip
+    for name, sampler, dim in (("sets.W", runner.w_sampler, n),
+                               ("sets.V", runner.v_sampler, runner.C.shape[0])):  # fmt: skip
+        if sampler is not None and sampler.A.shape[1] != dim:
+            raise SimulationError(f"{name} is a set in {sampler.A.shape[1]} dimensions; it "
+                                  f"must have {dim} (the plant's "
+                                  f"{'states' if name == 'sets.W' else 'outputs'})")  # fmt: skip
+    cn, cm = getattr(ctrl, "n", n), getattr(ctrl, "m", m)
+    fix = "design it for this scenario (or simulate the scenario it was designed for)"
+    if (cn, cm) != (n, m):
+        raise SimulationError(f"the design is for a plant of {cn} states and {cm} inputs; "
+                              f"the scenario's has {n} and {m}: {fix}")  # fmt: skip
+    observer = getattr(ctrl, "observer", None)
+    if runner.output_feedback and observer is not None:
+        p = np.shape(observer.C)[0]
+        if runner.C.shape[0] != p:
+            raise SimulationError(f"the design's observer reads {p} outputs; the "
+                                  f"scenario's sensor (system.C) gives {runner.C.shape[0]}: "
+                                  f"{fix}")  # fmt: skip
+
+
 class EpisodeRunner:
     """Everything one closed loop needs, built once; :meth:`run` simulates one episode.
 
@@ -282,6 +320,7 @@ class EpisodeRunner:
         self.x0 = np.asarray(scenario.x0, float)
         e0 = getattr(scenario, "e0", None)
         self.e0 = np.zeros(self.n) if e0 is None else np.asarray(e0, float)
+        _check_dimensions(self, controller)
         self.xhat0 = self.x0 - self.e0
         self.steps = int(scenario.steps)
         #: ``x+ = A x + B u + w`` and ``y = C x + v`` as every loop evaluates them
