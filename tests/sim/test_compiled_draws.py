@@ -335,7 +335,8 @@ def test_unsupported_sets_fall_back(thesis):
 
 
 def test_fill_checks_its_arguments(thesis):
-    """Wrong states or too few output rows are refused, not read or written out of bounds."""
+    """Wrong states, too few output rows or a ``w``/``v`` of the wrong dimension are
+    refused, not read or written out of bounds."""
     compiled = cd.build(thesis)
     states = pcg64_state_words(0, range(4))
     out = _Draws(4, 50, thesis.n, thesis.p)
@@ -345,6 +346,10 @@ def test_fill_checks_its_arguments(thesis):
         compiled.fill(states, 2, 4, 50, out)
     with pytest.raises(ValueError, match="C-contiguous"):
         compiled.fill(states, 0, 4, 40, out)
+    for name, wrong in (("w", _Draws(4, 50, thesis.n + 1, thesis.p)),
+                        ("v", _Draws(4, 50, thesis.n, thesis.p + 1))):  # fmt: skip
+        with pytest.raises(ValueError, match=f"out.{name} must be"):
+            compiled.fill(states, 0, 4, 50, wrong)
 
 
 def test_constants_that_drift_from_the_python_paths_keep_the_python_draws(thesis, monkeypatch):

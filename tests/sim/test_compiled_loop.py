@@ -156,6 +156,26 @@ def test_the_kernel_keeps_off_a_runner_changed_after_its_build(monkeypatch):
     assert runner.engine == "python"
 
 
+def test_a_channel_replaced_after_a_run_is_used(monkeypatch):
+    """The compiled parts are rebuilt when a channel they copied is replaced (before, the
+    draws kept the first channel's parameters while the Python loop read the new one)."""
+    from lossympc.network.channels import Bernoulli
+
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
+    sc, design = CASES["thesis-ch2"]()  # its draws are compiled
+    runner = EpisodeRunner(sc, design)
+    first = runner.run_many(2, range(6))
+    assert runner._cdraws is not None
+    runner.sensor = Bernoulli(0.3)
+    got = runner.run_many(2, range(6))
+    assert runner.engine == "compiled" and runner._cdraws is not None
+    fresh = EpisodeRunner(sc, design)
+    fresh.sensor = Bernoulli(0.3)
+    want = fresh.run_many(2, range(6))
+    _assert_bits(got, want, "replaced sensor")
+    assert not np.array_equal(got["y_received"], first["y_received"])
+
+
 def test_compiled_equals_python_bit_for_bit(case, monkeypatch):
     name, sc, design = case
     # the Python loop in lock-step on 8 lanes (array arithmetic), 24 episodes

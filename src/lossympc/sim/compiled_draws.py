@@ -290,6 +290,8 @@ class CompiledDraws:
         v: SamplerParams,
     ) -> None:
         self._args = (*sensor, *actuator, *w, *v)
+        #: the last dimension of ``w`` and ``v`` the kernel writes (it checks no bounds)
+        self._dims = (w[1].shape[1], None if v[0] == _NONE else v[1].shape[1])
 
     def fill(self, states: np.ndarray, start: int, count: int, steps: int, out: Any) -> None:
         """Rows ``:count`` of ``out`` (a ``_Draws``: ``s_ok``, ``a_ok`` (>= count, steps)
@@ -307,6 +309,9 @@ class CompiledDraws:
         for a in arrays:
             if a.shape[0] < count or a.shape[1] != steps or not a.flags.c_contiguous:
                 raise ValueError(f"out's arrays must be C-contiguous, (>= {count}, {steps}, .)")
+        for name, a, d in (("w", out.w, self._dims[0]), ("v", out.v, self._dims[1])):
+            if d is not None and a.shape[2:] != (d,):
+                raise ValueError(f"out.{name} must be (>= {count}, {steps}, {d}); got {a.shape}")
         _fill(np.ascontiguousarray(states), int(start), int(count), int(steps), *self._args,
               *arrays)  # fmt: skip
 

@@ -328,7 +328,8 @@ class EpisodeRunner:
         self.sensor_map = AffineMap(self.C)
         self._scratches: dict[tuple[int, int], _Scratch] = {}
         self._draw_scratch: dict[tuple[int, int], _Draws] = {}
-        self._compiled: dict[str, tuple[Any, Any]] = {}  # engine choice -> (loop, draws)
+        # engine choice -> ((loop, draws), the inputs they were built from)
+        self._compiled: dict[str, tuple[tuple[Any, Any], tuple[Any, ...]]] = {}
         self._cdraws: Any = None  # the compiled draws of the current call, or None
         self._words = np.zeros((0, len(STREAMS), 4), dtype=np.uint64)
         self._engine = ""
@@ -465,14 +466,26 @@ class EpisodeRunner:
         from lossympc.sim import compiled_loop
 
         engine = compiled_loop.engine_choice()
-        if engine not in self._compiled:
+        inputs = self._compiled_inputs()
+        got = self._compiled.get(engine)
+        if got is None or len(got[1]) != len(inputs) or any(
+            a is not b for a, b in zip(got[1], inputs, strict=True)
+        ):
             parts: tuple[Any, Any] = (None, None)
             if engine != "python":
                 from lossympc.sim import compiled_draws
 
                 parts = (compiled_loop.build(self), compiled_draws.build(self))
-            self._compiled[engine] = parts
-        return self._compiled[engine]
+            got = self._compiled[engine] = (parts, inputs)
+        return got[0]
+
+    def _compiled_inputs(self) -> tuple[Any, ...]:
+        """What the compiled parts copied when built: a runner attribute replaced since (a
+        channel, a sampler, the plant, the start, lane 0's controller) rebuilds them, as the
+        Python loop reads the new one. Arrays changed in place are not seen: replace them."""
+        lane = self._lanes[0]
+        return (self.sensor, self.actuator, self.w_sampler, self.v_sampler, self.A, self.B,
+                self.C, self.x0, self.xhat0, lane.ctrl, lane.buffer)  # fmt: skip
 
     def _scratch(self, steps: int, lanes: int) -> _Scratch:
         sc = self._scratches.get((steps, lanes))
