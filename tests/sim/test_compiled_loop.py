@@ -254,6 +254,50 @@ def test_runners_the_kernel_does_not_cover_keep_the_python_loop(monkeypatch):
     assert osqp.engine == "python"
 
 
+def test_each_check_of_build_alone_keeps_the_python_loop(monkeypatch):
+    """Each of build()'s checks on its own, on a runner of the default factory that would
+    compile otherwise: an OSQP controller on lane 0, a DAQP QP without its direct
+    workspace, a QP whose solve is not the direct DAQP one, an actuator buffer of another
+    horizon or type. Each case fails with its check removed (the OSQP one is caught by
+    the solve check too)."""
+    from lossympc.network.buffer import ActuatorBuffer
+    from lossympc.sim.linear import _Lane
+
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
+    sc, design = _problem([])
+
+    def fresh() -> EpisodeRunner:
+        runner = EpisodeRunner(sc, design)
+        assert compiled_loop.build(runner) is not None
+        return runner
+
+    runner = fresh()
+    osqp = make_controller(design, sc, solver="osqp")
+    runner._lanes[0] = _Lane(osqp, osqp.make_buffer())
+    assert compiled_loop.build(runner) is None
+    runner = fresh()  # the kernel would read a missing workspace's addresses
+    monkeypatch.setattr(runner._lanes[0].ctrl.mpc.qp, "_direct", None)
+    assert compiled_loop.build(runner) is None
+    runner = fresh()
+    qp = runner._lanes[0].ctrl.mpc.qp
+    monkeypatch.setattr(qp, "solve_affine_into",
+                        lambda *a, **k: qp._solve_affine_direct_into(*a, **k))
+    assert compiled_loop.build(runner) is None
+    runner = fresh()
+    runner._lanes[0].buffer.horizon += 1
+    assert compiled_loop.build(runner) is None
+
+    class OtherBuffer(ActuatorBuffer):
+        pass
+
+    runner = fresh()
+    lane = runner._lanes[0]
+    other = OtherBuffer.__new__(OtherBuffer)
+    other.__dict__.update(lane.buffer.__dict__)
+    runner._lanes[0] = _Lane(lane.ctrl, other)
+    assert compiled_loop.build(runner) is None
+
+
 def test_a_product_that_differs_from_numpy_keeps_the_python_loop(monkeypatch):
     """build() checks each matrix product against NumPy: a gemv that sums in another
     order (a C callback here) differs in the last bits, and the runner keeps Python."""
