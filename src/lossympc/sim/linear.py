@@ -266,6 +266,12 @@ class EpisodeRunner:
     With ``controller`` given there is one lane (episodes one after another). Results do
     not depend on ``lanes``: an episode's draws are its own, the controllers start cold,
     and the plant's arithmetic is row by row (:mod:`lossympc.sim.affine`).
+
+    Raises :class:`SimulationError` when the scenario and the design disagree in a
+    dimension (states, inputs, the observer's outputs, ``x0``, ``e0``, ``W``, ``V``).
+    Attributes read by the loops (``sensor``, ``actuator``, the samplers, ``A``, ``B``,
+    ``C``, ``x0``) may be replaced between calls (the compiled loop is rebuilt), not
+    changed in place.
     """
 
     def __init__(
