@@ -161,6 +161,7 @@ class MPCController:
             else [np.ascontiguousarray(mpc.Et[i * n : (i + 1) * n]) for i in range(N + 1)]
         )
         self._Et_x = np.empty(n)  # Et_p x̂_j, by the same BLAS call as Ez_p z
+        self._aux_lo = lo  # aux goes to rest[lo:hi] of a solution slot
         self._cand = _Slot(N, n, m, nz, nx0, lo, hi)  # the current solution
         self._plan = _Slot(N, n, m, nz, nx0, lo, hi)  # the active plan (last "new" ack)
         # estimate: v = [x̂ | u | y] (two, alternating), x̂+ = [A1 B -L] v or [A B] v[:n+m]

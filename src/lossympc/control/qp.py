@@ -411,6 +411,7 @@ class ParametricQP:
         self._t = self._ct.copy()
         self._Mt1 = np.ascontiguousarray(np.hstack([self._Mt, self._ct[:, None]]))
         nd = dep.size
+        self._dep = dep.astype(np.int64)  # the entries of _vec that _t[:nd] gives, in order
         self._chk = self._t[nd : nd + mk]
         self.aux_value = self._t[nd + mk : nd + mk + na]
         runs: list[tuple[np.ndarray, np.ndarray]] = []

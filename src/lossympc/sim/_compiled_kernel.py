@@ -158,6 +158,12 @@ def _a(arr):  # noqa: ANN001, ANN202
     return np.int64(arr.ctypes.data)
 
 
+#: The entries of ``run_block``'s ``ints``, in order (``CompiledLoop`` builds the vector by
+#: these names; the unpacking below is the only other place that knows the order).
+INTS = ("n", "m", "N", "nz", "ny", "nx0", "output_feedback", "plan_theta", "nd", "mk", "na",
+        "aux_lo", "no_warm", "zero_on_loss", "P", "chk_off", "aux_off", "result_off")  # fmt: skip
+
+
 @nb.njit(cache=True, nogil=True)
 def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, PhiK, bufK,  # noqa: ANN001, ANN201, PLR0912, PLR0913, PLR0915, C901
               bufPhi, A, B, Cm, x0, xhat0, est, post, theta, xbar, bstore, bx, t, tmp,

@@ -120,30 +120,28 @@ class CompiledLoop:
         ny = ctrl.observer.C.shape[0] if of else 0
         self.n, self.m, self.ny = n, m, ny
         # the QP's parameter map: t = Mt1 [x̂ | 1]; t[:nd] -> vec[dep]; then the checks, aux
-        nd = sum(src.size for _dst, src in qp._runs)
-        base = qp._vec.ctypes.data
-        dep = np.concatenate([(dst.ctypes.data - base) // 8 + np.arange(dst.size)
-                              for dst, _src in qp._runs]) if qp._runs else np.zeros(0)  # fmt: skip
         self.Mt1 = qp._Mt1
-        self.dep = dep.astype(np.int64)
+        self.dep = qp._dep
         mk = qp._chk.size if qp._has_chk else 0
         na = ctrl._aux.size if ctrl._has_aux else 0
-        lo = (ctrl._cand.aux_dst.ctypes.data - ctrl._cand.rest.ctypes.data) // 8
-        self.ints = np.array(
-            [n, m, N, nz, ny, ctrl._nx0, int(of), int(ctrl._Et_rows is not None), nd, mk, na,
-             lo, int(qp._no_warm), int(lane.buffer._zero_on_loss), ctrl._cand.post.size,
-             (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,
-             (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0,
-             _result_offset()],
-            dtype=np.int64,
-        )  # fmt: skip
+        fields = {
+            "n": n, "m": m, "N": N, "nz": nz, "ny": ny, "nx0": ctrl._nx0,
+            "output_feedback": int(of), "plan_theta": int(ctrl._Et_rows is not None),
+            "nd": self.dep.size, "mk": mk, "na": na, "aux_lo": ctrl._aux_lo,
+            "no_warm": int(qp._no_warm), "zero_on_loss": int(lane.buffer._zero_on_loss),
+            "P": ctrl._cand.post.size,
+            "chk_off": (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,  # in t
+            "aux_off": (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0,
+            "result_off": _result_offset(),
+        }  # fmt: skip
+        self.ints = np.array([fields[k] for k in self._kernel.INTS], dtype=np.int64)
         d = qp._direct
         self.masks = np.array([d.warm_args[0].value, d.cold_args[0].value], dtype=np.int32)
         self.eps = float(qp.eps)
         self.W = ctrl._W
-        self.Ez = np.ascontiguousarray(np.stack(ctrl._Ez_rows))
-        self.Et = (np.ascontiguousarray(np.stack(ctrl._Et_rows)) if ctrl._Et_rows is not None
-                   else np.zeros((0, n, n)))  # fmt: skip
+        self.Ez = np.ascontiguousarray(ctrl.mpc.Ez.reshape(N + 1, n, -1))  # rows p: Ez_p
+        self.Et = (np.ascontiguousarray(ctrl.mpc.Et.reshape(N + 1, n, n))
+                   if ctrl._Et_rows is not None else np.zeros((0, n, n)))  # fmt: skip
         self.Mrecv = ctrl._M_recv if of else np.zeros((0, 0))
         self.Mlost = ctrl._M_lost
         self.PhiK = np.ascontiguousarray(ctrl.Phi_K)
