@@ -133,10 +133,10 @@ def _dying_at(start_at: int, monkeypatch) -> None:
     by a child)."""
     call = campaign._ChunkRunner.__call__
 
-    def dying(self, seed, start, stop):
+    def dying(self, seed, start, stop, into=None):
         if start == start_at and os.getpid() != PARENT:
             os._exit(7)
-        return call(self, seed, start, stop)
+        return call(self, seed, start, stop, into)
 
     monkeypatch.setattr(campaign._ChunkRunner, "__call__", dying)
 
@@ -310,7 +310,7 @@ def test_a_chunk_that_fails_in_a_child_raises_its_error_and_feeds_it_no_more(
     notes = tmp_path / "notes"
     call = campaign._ChunkRunner.__call__
 
-    def failing(self, seed, start, stop):
+    def failing(self, seed, start, stop, into=None):
         with open(notes, "a") as f:
             f.write(f"{os.getpid()} {start}\n")
         if start == 0 and os.getpid() != PARENT:
@@ -321,7 +321,7 @@ def test_a_chunk_that_fails_in_a_child_raises_its_error_and_feeds_it_no_more(
                 assert time.monotonic() < deadline, "the child never ran chunk 0"
                 time.sleep(0.01)
             time.sleep(1.0)  # its reply: pickled, through the pipe, the pool's thread
-        return call(self, seed, start, stop)
+        return call(self, seed, start, stop, into)
 
     monkeypatch.setattr(campaign._ChunkRunner, "__call__", failing)
     out = tmp_path / "f"

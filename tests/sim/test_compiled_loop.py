@@ -391,3 +391,31 @@ def test_episode_indices_are_checked_at_once_or_one_by_one():
                        ([1.0], "1.0"), (np.array([0.5]), "0.5")):  # fmt: skip
         with pytest.raises(SimulationError, match=f"episode must be an integer >= 0; .*{shown}"):
             _episode_list(bad)
+
+
+@pytest.mark.parametrize("engine", ["auto", "python"])
+def test_run_many_writes_into_given_arrays(engine, monkeypatch):
+    """``run_many(out=...)``: the given arrays are written (rows of a larger array here)
+    and returned, with the values of a call into new arrays; arrays of another shape,
+    dtype or layout, or names that are no numeric record, are refused before any step."""
+    from lossympc.sim.linear import _record_shapes
+
+    monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
+    sc, design = CASES["coupled-4-state"]()
+    runner = EpisodeRunner(sc, design)
+    want = runner.run_many(3, range(2, 6))
+    shapes = _record_shapes(8, runner.steps, runner.n, runner.m, runner.p)
+    whole = {k: np.zeros(shape, dtype) for k, (shape, dtype) in shapes.items()}
+    got = runner.run_many(3, range(2, 6), out={k: v[2:6] for k, v in whole.items()})
+    assert runner.engine == ("compiled" if engine == "auto" else "python")
+    for k, v in whole.items():
+        assert np.shares_memory(got[k], v), k
+        assert not v[:2].any() and not v[6:].any(), k
+    _assert_bits(got, want, engine)
+    bad = [({"x": whole["x"][2:5]}, "shape"),
+           ({"x": whole["x"][2:6].astype(np.float32)}, "float64"),
+           ({"u": whole["u"][2:6, ::-1]}, "C-contiguous"),
+           ({"status": whole["x"][2:6]}, "not a numeric")]  # fmt: skip
+    for out, match in bad:
+        with pytest.raises(SimulationError, match=match):
+            runner.run_many(3, range(2, 6), out=out)

@@ -16,7 +16,7 @@ from campaign_checks import coupled_problem
 
 from lossympc.control.design import design_from_scenario
 from lossympc.sim import campaign
-from lossympc.sim.shared_results import SharedResults, layout_of
+from lossympc.sim.shared_results import SharedResults, layout_of, result_arrays, same_rows
 
 FORK = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs fork")
 
@@ -114,3 +114,41 @@ def test_a_pool_chunk_sends_only_strings_and_summary(runner, monkeypatch):
             np.testing.assert_array_equal(arrays[k], v)
     assert summary2["episode"].tolist() == [3, 4, 5, 6] == want_summary["episode"].tolist()
     assert (shared.arrays["episode"][:3] == -1).all()
+    assert (shared.arrays["episode"][7:] == -1).all()
+
+
+def test_a_chunk_run_into_the_whole_result_writes_its_rows_only(runner):
+    """``_ChunkRunner(..., into=full)``: the chunk's numeric arrays are views of its rows of
+    ``full`` (written there by the episode loop), with the values of a run into new arrays;
+    other rows keep what they held."""
+    runner.warm_up(5)
+    full = {k: np.full((12, *shape), 7, dtype) for k, (dtype, shape) in runner.layout.items()}
+    arrays, summary = runner(5, 3, 7, full)
+    want, want_summary = runner(5, 3, 7)
+    for k, v in want.items():
+        if k in full:
+            assert same_rows(arrays[k], full[k][3:7]), k
+        if k not in ("solve_time", "step_time"):  # clocks, not results
+            np.testing.assert_array_equal(arrays[k], v, err_msg=k)
+    for k, v in full.items():
+        mark = np.array(7).astype(v.dtype)
+        assert (v[:3] == mark).all() and (v[7:] == mark).all(), k
+    assert summary["episode"].tolist() == want_summary["episode"].tolist() == [3, 4, 5, 6]
+
+
+def test_the_merge_copies_only_the_parts_that_are_not_their_rows():
+    """``campaign._stacked``: parts that are ``full``'s rows stay (not copied), others are
+    copied in, and parts that do not fit (rows, dtype) are stacked anew (the merge's checks
+    then see what the chunks hold)."""
+    full = result_arrays({"x": (np.dtype(float), (2,))}, 5)["x"]
+    full[:2] = [[1, 1], [2, 2]]
+    other = np.array([[3.0, 3], [4, 4], [5, 5]])
+    got = campaign._stacked([full[:2], other], full)
+    assert got is full
+    np.testing.assert_array_equal(full, [[1, 1], [2, 2], [3, 3], [4, 4], [5, 5]])
+    for pieces in ([full[:2], other[:2]], [full[:2], other.astype(np.float32)]):
+        got = campaign._stacked(pieces, full)
+        assert got is not full
+        assert not np.shares_memory(got, full)
+    episodes = result_arrays({"episode": (np.dtype(np.int64), ())}, 3)["episode"]
+    assert (episodes == -1).all()  # rows nobody wrote fail the merge's episode check

@@ -439,12 +439,17 @@ class _ChunkRunner:
         self.scenario, self.design = scenario, design
         self.runner = EpisodeRunner(scenario, design, factory)
 
-    def __call__(self, seed: int, start: int, stop: int) -> tuple[dict[str, np.ndarray], Any]:
+    def __call__(
+        self, seed: int, start: int, stop: int, into: Mapping[str, np.ndarray] | None = None
+    ) -> tuple[dict[str, np.ndarray], Any]:
         """Episodes ``start .. stop-1``: their arrays stacked (plus ``episode``), and the
-        chunk's summary rows."""
+        chunk's summary rows. ``into``: the whole campaign's numeric arrays (episodes on
+        the first axis, :attr:`layout`): the chunk's arrays are written into their rows
+        (views of them are returned) instead of new arrays."""
         from lossympc.sim.results import summary_from_arrays
 
-        arrays = self.runner.run_many(seed, range(start, stop))
+        out = None if into is None else {k: v[start:stop] for k, v in into.items()}
+        arrays = self.runner.run_many(seed, range(start, stop), out=out)
         return arrays, summary_from_arrays(arrays, self.scenario, self.design, seed)
 
     def warm_up(self, seed: int) -> None:
@@ -536,11 +541,11 @@ def _pool_chunk(
         if isinstance(payload, bytes):
             payload = pickle.loads(payload)
         runner = _child["runner"] = _ChunkRunner(*payload)
-    arrays, summary = runner(seed, start, stop)
+    shared = _child.get("shared")
+    arrays, summary = runner(seed, start, stop, None if shared is None else shared.arrays)
     arrays = _strings_as_bytes(arrays)  # once, for the chunk file and the pipe
     if chunk_dir is not None:
         _store_chunk(Path(chunk_dir), j, start, stop, (arrays, summary), campaign_id)
-    shared = _child.get("shared")
     order = None
     if shared is not None:
         arrays, order = shared.put(start, stop, arrays)
@@ -1168,14 +1173,19 @@ def _merge(
     scenario: Any,
     design: Any,
     seed: int,
+    full: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[Any, Any]:
     """The ``episodes.nc`` dataset (built by ``dataset_from_arrays``, exactly as a sequential
-    run builds it) and the summary, after checking they hold episodes 0..N-1 once each."""
+    run builds it) and the summary, after checking they hold episodes 0..N-1 once each.
+    ``full``: the campaign's arrays that chunks wrote their rows into (see
+    :class:`_ChunkRunner`); the parts that are not those rows (chunks read from disk, sent
+    by a spawned child) are copied in, and an array whose parts do not fit it is stacked
+    as without ``full``."""
     import pandas as pd
 
     from lossympc.sim.results import dataset_from_arrays
 
-    arrays = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
+    arrays = {k: _stacked([p[0][k] for p in parts], (full or {}).get(k)) for k in parts[0][0]}
     summary = pd.concat([p[1] for p in parts], ignore_index=True)
     expected = np.arange(episodes)
     for got in (arrays["episode"], summary["episode"].to_numpy()):
@@ -1187,6 +1197,26 @@ def _merge(
                 "rerun with --resume"
             )
     return dataset_from_arrays(arrays, scenario, design, seed), summary
+
+
+def _stacked(pieces: Sequence[np.ndarray], full: np.ndarray | None) -> np.ndarray:
+    """``pieces`` one after another: ``full`` with the pieces that are not its rows already
+    copied into them, when they all fit it (dtype, trailing shape, rows), else stacked."""
+    from lossympc.sim.shared_results import same_rows
+
+    fits = full is not None and sum(len(a) for a in pieces) == len(full) and all(
+        a.dtype == full.dtype and a.shape[1:] == full.shape[1:] for a in pieces
+    )
+    if not fits:
+        return np.concatenate(pieces)
+    assert full is not None
+    at = 0
+    for a in pieces:
+        rows = full[at : at + len(a)]
+        if not same_rows(a, rows):
+            rows[...] = a
+        at += len(a)
+    return full
 
 
 def _check_manifest(
@@ -1532,6 +1562,17 @@ def _run_campaign(
                 where = pool.where
             else:
                 where = "in this process"
+        # the numeric arrays of the whole result, written in place by the chunks run here
+        # and in forked children: the merge copies nothing (and the chunks' arrays are not
+        # held twice); a resumed chunk read from disk is copied in at the merge
+        full: dict[str, np.ndarray] = {}
+        if run_chunk is not None:
+            if pool is not None and pool.shared is not None:
+                full = pool.shared.arrays
+            else:
+                from lossympc.sim.shared_results import result_arrays
+
+                full = result_arrays(run_chunk.layout, episodes)
         bar = _progress(progress, episodes, sum(b - a for i, a, b in ranges if i in done))
         t0 = time.perf_counter()
         try:
@@ -1544,7 +1585,7 @@ def _run_campaign(
 
                 def run_here(j: int, start: int, stop: int) -> None:
                     assert run_chunk is not None
-                    store(j, start, stop, run_chunk(seed, start, stop))
+                    store(j, start, stop, run_chunk(seed, start, stop, full))
 
                 _run_on_pool(pool, seed, todo, done, tick, chunk_dir if checkpoint else None,
                              campaign_id, run_here)  # fmt: skip
@@ -1552,7 +1593,7 @@ def _run_campaign(
             elif dask_client is None:
                 for j, start, stop in todo:  # (run_chunk is built when todo is not empty)
                     assert run_chunk is not None
-                    store(j, start, stop, run_chunk(seed, start, stop))
+                    store(j, start, stop, run_chunk(seed, start, stop, full))
                     _tick(bar, on_chunk, j, start, stop, done, ranges, episodes)
             else:
                 blob = pickle.dumps((scenario, design, controller_factory))
@@ -1569,7 +1610,7 @@ def _run_campaign(
     join_close = _close_in_background(closing) if dask_client is not None else closing.close
     try:
         result = _finish(problem, design, folder, chunk_dir, manifest, checkpoint, campaign_id,
-                         ranges, done, episodes, seed, chunk, seconds)  # fmt: skip
+                         ranges, done, episodes, seed, chunk, seconds, full)  # fmt: skip
     except BaseException:
         with contextlib.suppress(Exception):  # the first error is the one to report
             join_close()
@@ -1618,8 +1659,10 @@ def _finish(
     seed: int,
     chunk: int,
     seconds: float,
+    full: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[Any, Any, dict[str, Any]]:
-    """Merge the chunks, write the results and complete the manifest; ``(ds, summary, risk)``."""
+    """Merge the chunks (into ``full``, see :func:`_merge`), write the results and complete
+    the manifest; ``(ds, summary, risk)``."""
     from lossympc.sim.results import write_results
 
     scenario = problem.scenario
@@ -1629,7 +1672,7 @@ def _finish(
         done[j] if done[j] is not None else _load_chunk(chunk_dir, j, a, b, campaign_id)  # type: ignore[arg-type]
         for j, a, b in ranges
     ]
-    ds, summary = _merge(parts, episodes, scenario, design, seed)
+    ds, summary = _merge(parts, episodes, scenario, design, seed, full)
     ds.attrs.update(
         run_seconds=seconds,
         campaign_chunk=chunk,

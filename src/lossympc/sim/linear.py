@@ -42,7 +42,7 @@ delivered step ``k``'s packet; if the OCP was infeasible nothing was sent and
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -252,6 +252,42 @@ def _check_dimensions(runner: Any, ctrl: Any) -> None:
                                   f"{fix}")  # fmt: skip
 
 
+def _record_shapes(
+    E: int, steps: int, n: int, m: int, p: int
+) -> dict[str, tuple[tuple[int, ...], type]]:
+    """``run_many``'s numeric and boolean records (and ``episode``): shape and dtype."""
+    f, b = np.float64, np.bool_
+    return {
+        "x": ((E, steps, n), f), "x_final": ((E, n), f), "xhat": ((E, steps, n), f),
+        "xhat_final": ((E, n), f), "xbar": ((E, steps, n), f), "u": ((E, steps, m), f),
+        "y": ((E, steps, p), f), "y_received": ((E, steps), b),
+        "u_received": ((E, steps), b), "feasible": ((E, steps), b),
+        "solve_time": ((E, steps), f), "step_time": ((E, steps), f),
+        "episode": ((E,), np.int64),
+    }  # fmt: skip
+
+
+def _given_records(
+    given: Mapping[str, np.ndarray], shapes: Mapping[str, tuple[tuple[int, ...], type]],
+    E: int, steps: int,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """``run_many``'s ``out``, each array checked against the one it replaces (the
+    compiled loop writes by pointer)."""
+    got = {}
+    for k, a in given.items():
+        if k not in shapes:
+            raise SimulationError(f"out: {k!r} is not a numeric record of run_many; give "
+                                  f"some of {', '.join(shapes)}")  # fmt: skip
+        shape, dtype = shapes[k]
+        if (not isinstance(a, np.ndarray) or a.shape != shape or a.dtype != dtype
+                or not a.flags.c_contiguous or not a.flags.writeable):  # fmt: skip
+            raise SimulationError(f"out[{k!r}] must be a writeable C-contiguous "
+                                  f"{np.dtype(dtype)} array of shape {shape} ({E} episodes, "
+                                  f"{steps} steps)")  # fmt: skip
+        got[k] = a
+    return got
+
+
 class EpisodeRunner:
     """Everything one closed loop needs, built once; :meth:`run` simulates one episode.
 
@@ -348,7 +384,12 @@ class EpisodeRunner:
         return out
 
     def run_many(
-        self, seed: int, episodes: Sequence[int], steps: int | None = None
+        self,
+        seed: int,
+        episodes: Sequence[int],
+        steps: int | None = None,
+        *,
+        out: Mapping[str, np.ndarray] | None = None,
     ) -> dict[str, np.ndarray]:
         """Simulate ``episodes`` (indices) of base seed ``seed``; their arrays stacked.
 
@@ -356,6 +397,11 @@ class EpisodeRunner:
         ``(E, steps, n)``, ``x_final`` ``(E, n)``, ``u_source`` ``(E, steps)``, ...) and
         ``"episode"``, the indices as int64. Episode ``i`` gives the same values as
         ``run(seed, i)`` whatever else is in ``episodes``.
+
+        ``out``: arrays to write numeric and boolean records (and ``episode``) into
+        instead of new ones (a campaign's rows of its whole result: no copy at the merge),
+        each C-contiguous, of the shape and dtype this call would allocate (else a
+        :class:`SimulationError`); they are the returned arrays of those names.
 
         The episodes run in lock-step, up to :attr:`lanes` at a time (see the class
         docstring): per step, each lane's controller and actuator buffer in turn, then the
@@ -365,20 +411,10 @@ class EpisodeRunner:
         seed = _nonneg_int(seed, "seed")
         eps = _episode_list(episodes)
         E, n, m, p = len(eps), self.n, self.m, self.p
-        out = {
-            "x": np.empty((E, steps, n)),
-            "x_final": np.empty((E, n)),
-            "xhat": np.empty((E, steps, n)),
-            "xhat_final": np.empty((E, n)),
-            "xbar": np.empty((E, steps, n)),
-            "u": np.empty((E, steps, m)),
-            "y": np.empty((E, steps, p)),
-            "y_received": np.empty((E, steps), dtype=bool),
-            "u_received": np.empty((E, steps), dtype=bool),
-            "feasible": np.empty((E, steps), dtype=bool),
-            "solve_time": np.empty((E, steps)),
-            "step_time": np.empty((E, steps)),
-        }
+        shapes = _record_shapes(E, steps, n, m, p)
+        given = {} if out is None else _given_records(out, shapes, E, steps)
+        records = {k: given[k] if k in given else np.empty(shape, dtype)
+                   for k, (shape, dtype) in shapes.items() if k != "episode"}  # fmt: skip
         # the compiled loop runs the episodes one after another on one lane; the Python
         # loop in lock-step on several
         loop, cdraws = self._compiled_parts()
@@ -406,29 +442,33 @@ class EpisodeRunner:
         for g0 in range(0, E, G):
             g = min(G, E - g0)
             draws = self._draws(g0, g, steps)
-            out["y_received"][g0 : g0 + g] = draws.s_ok[:g]
-            out["u_received"][g0 : g0 + g] = draws.a_ok[:g]
+            records["y_received"][g0 : g0 + g] = draws.s_ok[:g]
+            records["u_received"][g0 : g0 + g] = draws.a_ok[:g]
             if loop is not None:
-                src, st = loop.block(out, g0, g, draws, steps)
+                src, st = loop.block(records, g0, g, draws, steps)
                 sources.append(src)
                 statuses.append(st)
                 continue
             for b0 in range(0, g, L):
                 b = min(L, g - b0)
-                src, st = self._block(out, g0 + b0, lanes[:b], sc, draws, b0)
+                src, st = self._block(records, g0 + b0, lanes[:b], sc, draws, b0)
                 sources.append(src)
                 statuses.append(st)
         if E == 0:
-            out["u_source"] = np.empty((0, steps), dtype="<U8")
-            out["status"] = np.array([], dtype=str).reshape(0, steps)
+            records["u_source"] = np.empty((0, steps), dtype="<U8")
+            records["status"] = np.array([], dtype=str).reshape(0, steps)
         elif loop is not None:  # the kernel's codes, named once for the whole call
-            out["u_source"], out["status"] = loop.names(np.concatenate(sources),
+            records["u_source"], records["status"] = loop.names(np.concatenate(sources),
                                                         np.concatenate(statuses))  # fmt: skip
         else:
-            out["u_source"] = np.concatenate(sources).astype("<U8", copy=False)
-            out["status"] = np.concatenate(statuses)
-        out["episode"] = np.array(eps, dtype=np.int64)
-        return out
+            records["u_source"] = np.concatenate(sources).astype("<U8", copy=False)
+            records["status"] = np.concatenate(statuses)
+        if "episode" in given:
+            given["episode"][...] = eps
+            records["episode"] = given["episode"]
+        else:
+            records["episode"] = np.array(eps, dtype=np.int64)
+        return records
 
     @property
     def lanes(self) -> int:

@@ -1,17 +1,19 @@
 """A campaign's numeric result arrays in memory shared with the forked children of its pool.
 
-A child of the local pool (:class:`~lossympc.sim.campaign._LocalPool`, forked) copies the
+A child of the local pool (:class:`~lossympc.sim.campaign._LocalPool`, forked) writes the
 numeric and boolean arrays of each chunk it runs into rows ``start .. stop-1`` of arrays
 that this process allocated before the fork (an anonymous ``MAP_SHARED`` mapping, which
-both sides see), and sends only the rest (the string arrays, the summary rows) over the
-pool's pipe. Sending the arrays instead cost each child ~8 ms per 1000 thesis-ch2 episodes
-(pickled, written through the pipe 64 kB at a time, read and unpickled here): 0.08 s of a
-0.65 s two-worker campaign of 10,000 episodes (``benchmarks/bench_campaign.py --parts
-workers``).
+both sides see; the episode loop writes there directly, ``EpisodeRunner.run_many``'s
+``out``), and sends only the rest (the string arrays, the summary rows) over the pool's
+pipe. This process writes its own chunks there too, so the merge copies nothing; a
+campaign in one process does the same in :func:`result_arrays`. Sending the arrays instead
+cost each child ~8 ms per 1000 thesis-ch2 episodes (pickled, written through the pipe
+64 kB at a time, read and unpickled here): 0.08 s of a 0.65 s two-worker campaign of
+10,000 episodes (``benchmarks/bench_campaign.py --parts workers``).
 
 Safety. Chunks are disjoint row ranges, so no two children write the same bytes; this
 process reads a chunk's rows only after the child's reply for that chunk arrived (the reply
-is sent after the copy). An array whose dtype or trailing shape differs from the layout
+is sent after the rows are written). An array whose dtype or trailing shape differs from the layout
 (none does: the layout is taken from a full episode of the same runner) is sent over the
 pipe as before. The ``episode`` column starts at -1, so rows that no child wrote fail the
 merge's check that episodes ``0 .. N-1`` are all there.
@@ -25,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SharedResults", "layout_of"]
+__all__ = ["SharedResults", "layout_of", "result_arrays", "same_rows"]
 
 _ALIGN = 64  # bytes: each array starts on a cache line
 
@@ -39,6 +41,25 @@ def layout_of(arrays: Mapping[str, np.ndarray]) -> dict[str, tuple[np.dtype, tup
         for k, v in arrays.items()
         if v.dtype.kind in "biuf" and v.ndim >= 1
     }
+
+
+def result_arrays(
+    layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int
+) -> dict[str, np.ndarray]:
+    """Arrays ``{name: (episodes, *shape)}`` of ``layout`` in this process's own memory (a
+    campaign run in one process writes its chunks' rows into them); ``episode`` starts at
+    -1, as in :class:`SharedResults`."""
+    arrays = {k: np.empty((episodes, *shape), dtype) for k, (dtype, shape) in layout.items()}
+    if "episode" in arrays:
+        arrays["episode"][:] = -1
+    return arrays
+
+
+def same_rows(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether ``a`` and ``b`` are the same memory (shape, dtype, strides and address): a
+    chunk's arrays written in place are not copied again."""
+    return (a.shape == b.shape and a.dtype == b.dtype and a.strides == b.strides
+            and a.__array_interface__["data"][0] == b.__array_interface__["data"][0])  # fmt: skip
 
 
 class SharedResults:
@@ -69,14 +90,16 @@ class SharedResults:
     def put(
         self, start: int, stop: int, arrays: Mapping[str, np.ndarray]
     ) -> tuple[dict[str, Any], tuple[str, ...]]:
-        """In a child: copy the arrays that fit the layout into rows ``start .. stop-1``;
-        returns the others (to send over the pipe) and the names in their order."""
+        """In a child: copy the arrays that fit the layout into rows ``start .. stop-1``
+        (those the chunk wrote there itself stay); returns the others (to send over the
+        pipe) and the names in their order."""
         rest: dict[str, Any] = {}
         for k, v in arrays.items():
             dst = self.arrays.get(k)
             if dst is not None and v.dtype == dst.dtype and v.shape == (stop - start,
                                                                         *dst.shape[1:]):
-                dst[start:stop] = v
+                if not same_rows(v, dst[start:stop]):  # (written in place: nothing to copy)
+                    dst[start:stop] = v
             else:
                 rest[k] = v
         return rest, tuple(arrays)
