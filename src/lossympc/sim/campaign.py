@@ -530,9 +530,10 @@ def _pool_chunk(
     ``chunk_dir`` the child stores the chunk itself (:func:`_store_chunk`: the checkpoint);
     either way it hands the arrays and summary rows to the parent, which merges them
     instead of reading the files back (~30 ms of the parent's CPU per chunk, taken from the
-    children on a machine with as many cores as children): forked, the numeric arrays are
-    copied into the parent's shared memory (:mod:`lossympc.sim.shared_results`) and only the
-    strings and the summary go over the pipe; spawned, all of it goes over the pipe (~7 MB
+    children on a machine with as many cores as children): forked, the episode loop writes
+    the numeric arrays straight into their rows of the parent's shared memory
+    (:mod:`lossympc.sim.shared_results`) and only the strings and the summary go over the
+    pipe; spawned, all of it goes over the pipe (~7 MB
     and ~8 ms per 1000 thesis-ch2 episodes). Returns ``(arrays sent, summary, names in
     order or None)``, which :meth:`_LocalPool.collect` turns back into a chunk result."""
     runner = _child.get("runner")
