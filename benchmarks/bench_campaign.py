@@ -331,6 +331,26 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
           f"{out['speedup_whole_run']:.2f}x {_rng(out['speedup_whole_run_range'])}; "
           f"{workers} bare loops in parallel {out['parallel_capacity']:.2f}x "
           f"{_rng(out['parallel_capacity_range'])}", flush=True)  # fmt: skip
+    # two readings of "on an idle machine" that a shared host's bursts (one pair can give
+    # 1.2x, the next 2.5x) do not move as much: noise only adds time, so the fastest run of
+    # each kind is the nearest to idle; and the pairs measured while the machine gave the
+    # W bare loops at least 0.95 W times one alone
+    for key, label in (("seconds", "episodes"), ("wall_s", "whole run")):
+        fast = {w: min(r[f"workers={w}"][key] for r in runs) for w in (1, workers)}
+        out[f"speedup_of_fastest_{key}"] = fast[1] / fast[workers]
+        print(f"speed-up of the fastest runs, {label}: {fast[1]:.3f} s / {fast[workers]:.3f} s = "
+              f"{fast[1] / fast[workers]:.2f}x", flush=True)  # fmt: skip
+    quiet = [r for r in runs if r["parallel_capacity"] >= 0.95 * workers]
+    out["quiet_pairs"] = len(quiet)
+    if quiet:
+        for key in ("speedup", "speedup_whole_run"):
+            vals = [r[key] for r in quiet]
+            out[f"{key}_quiet"] = float(np.median(vals))
+            out[f"{key}_quiet_range"] = [min(vals), max(vals)]
+        print(f"median of the {len(quiet)} pairs with a parallel capacity >= {0.95 * workers:.2f}x "
+              f"[range]: episodes {out['speedup_quiet']:.2f}x {_rng(out['speedup_quiet_range'])}, "
+              f"whole run {out['speedup_whole_run_quiet']:.2f}x "
+              f"{_rng(out['speedup_whole_run_quiet_range'])}", flush=True)  # fmt: skip
     return out
 
 
