@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import xarray as xr
 
+from lossympc._xarray import xr
 from lossympc.control.design import DesignError
 from lossympc.control.gain_fit import tube_gain_analysis
 from lossympc.control.lyapunov_mpc import LyapunovMPC

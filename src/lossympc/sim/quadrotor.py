@@ -42,8 +42,8 @@ import time
 from typing import Any, Literal
 
 import numpy as np
-import xarray as xr
 
+from lossympc._xarray import xr
 from lossympc.control.attitude import AttitudeReference, RefMode, SlidingModeAttitude
 from lossympc.control.quadrotor_outer import (
     CircleReference,

@@ -19,8 +19,8 @@ import math
 from typing import Any
 
 import numpy as np
-import xarray as xr
 
+from lossympc._xarray import xr
 from lossympc.control.attitude import SlidingModeAttitude
 from lossympc.control.quadrotor_design import offset_free_options as _offset_free_options
 from lossympc.control.quadrotor_design import outer_of, reference_of

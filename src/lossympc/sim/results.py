@@ -179,7 +179,7 @@ def check_storable(design: Any) -> None:
 
 
 def _xr() -> Any:
-    import xarray as xr
+    from lossympc._xarray import xr  # (imported on first use: the CLI starts without it)
 
     return xr
 

@@ -94,8 +94,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import xarray as xr
 
+from lossympc._xarray import xr
 from lossympc.control.quadrotor_outer import OuterController, Reference, make_outer
 from lossympc.models.quadrotor import QuadrotorLimits, QuadrotorParams
 from lossympc.sim.quadrotor import summarize

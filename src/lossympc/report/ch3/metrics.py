@@ -19,7 +19,8 @@ import math
 from typing import Any
 
 import numpy as np
-import xarray as xr
+
+from lossympc._xarray import xr
 
 __all__ = ["final_error", "flight_metrics", "fluctuation", "last_infeasible_time",
            "late_fluctuation", "late_rms", "settle_time", "windows"]  # fmt: skip
