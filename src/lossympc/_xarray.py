@@ -44,7 +44,10 @@ def _lazy_dask_entry(pycompat: Any) -> Any:
 
         @property
         def version(self) -> Any:  # type: ignore[override]
-            return pycompat.Version(self.module.__version__)
+            try:  # (xarray's own entry gives 0.0.0 for a Dask that fails to import)
+                return pycompat.Version(self.module.__version__)
+            except (ImportError, AttributeError):
+                return pycompat.Version("0.0.0")
 
         @property
         def type(self) -> tuple[type, ...]:  # type: ignore[override]

@@ -244,3 +244,23 @@ def test_a_new_campaign_keeps_foreign_files_in_chunks(tmp_path, problem, design)
     (out / MANIFEST_FILE).write_text(json.dumps(manifest))
     with pytest.raises(CampaignError, match="manifest lacks gains"):
         run_campaign(problem, design, out, resume=True, workers=1)
+
+
+@pytest.mark.parametrize("check_x0", [True, False])
+def test_a_start_that_does_not_fit_leaves_no_unfinished_campaign(tmp_path, problem, design,
+                                                                  check_x0):  # fmt: skip
+    """A scenario whose start does not fit the design (3 entries for 2 states) is a
+    SimulationError naming it before any episode runs, and the folder keeps no manifest
+    or chunk folder (with the first-OCP check off too: the runner is built where the
+    design is)."""
+    import dataclasses
+
+    from lossympc.sim.linear import SimulationError
+
+    bad = dataclasses.replace(problem, scenario=dataclasses.replace(problem.scenario,
+                                                                    x0=np.zeros(3)))  # fmt: skip
+    out = tmp_path / "c"
+    with pytest.raises(SimulationError, match=r"x0 has shape \(3,\); the plant has 2"):
+        run_campaign(bad, design, out, 4, 0, workers=1, check_x0=check_x0)
+    assert not (out / MANIFEST_FILE).exists()
+    assert not (out / CHUNKS_DIR).exists()

@@ -145,15 +145,37 @@ def test_a_design_for_other_outputs_is_refused(monkeypatch):
 
 
 def test_the_kernel_keeps_off_a_runner_changed_after_its_build(monkeypatch):
-    """The kernel's own guard (``_fits``), for a runner whose plant was replaced after the
-    build check: the Python loop runs instead."""
+    """The kernel's own guard (``_fits``), for a runner whose start was replaced by one of
+    another length after the build check: the Python loop runs instead (and fails or
+    broadcasts as NumPy does)."""
     monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
     sc, design = CASES["coupled-4-state"]()
     runner = EpisodeRunner(sc, design)
-    runner.C = runner.C[:1]
-    with contextlib.suppress(ValueError, ControlError):  # Python may broadcast or fail
+    runner.x0 = np.zeros(runner.n + 1)
+    with contextlib.suppress(ValueError, ControlError):
         runner.run_many(0, [0, 1])
     assert runner.engine == "python"
+
+
+@pytest.mark.parametrize("engine", ["auto", "python"])
+def test_plant_matrices_replaced_after_the_build_change_neither_loop(engine, monkeypatch):
+    """A, B, C are fixed when the runner is built, for both loops (the Python loop's maps
+    copy them; the compiled loop takes the same copies, even when it is rebuilt because a
+    channel was replaced): replacing them changes no result."""
+    from lossympc.network.channels import Bernoulli
+
+    monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
+    sc, design = CASES["thesis-ch2"]()
+    fresh = EpisodeRunner(sc, design)
+    fresh.sensor = Bernoulli(0.3)
+    want = fresh.run_many(2, range(4))
+    runner = EpisodeRunner(sc, design)
+    runner.run_many(2, range(4))
+    runner.A, runner.B, runner.C = runner.A * 0.5, runner.B * 2.0, runner.C * 1.5
+    runner.sensor = Bernoulli(0.3)  # rebuilds the compiled parts
+    got = runner.run_many(2, range(4))
+    assert runner.engine == ("compiled" if engine == "auto" else "python")
+    _assert_bits(got, want, engine)
 
 
 def test_a_channel_replaced_after_a_run_is_used(monkeypatch):

@@ -137,9 +137,10 @@ def test_a_chunk_run_into_the_whole_result_writes_its_rows_only(runner):
 
 
 def test_the_merge_copies_only_the_parts_that_are_not_their_rows():
-    """``campaign._stacked``: parts that are ``full``'s rows stay (not copied), others are
-    copied in, and parts that do not fit (rows, dtype) are stacked anew (the merge's checks
-    then see what the chunks hold)."""
+    """``campaign._stacked``: parts that are ``full``'s rows stay, others are copied in (the
+    result is ``full`` itself), and parts that do not fit (rows, dtype) are stacked anew
+    (the merge's checks then see what the chunks hold); ``same_rows`` tells a part that is
+    those rows from a copy, other rows, other columns or another dtype of them."""
     full = result_arrays({"x": (np.dtype(float), (2,))}, 5)["x"]
     full[:2] = [[1, 1], [2, 2]]
     other = np.array([[3.0, 3], [4, 4], [5, 5]])
@@ -150,5 +151,8 @@ def test_the_merge_copies_only_the_parts_that_are_not_their_rows():
         got = campaign._stacked(pieces, full)
         assert got is not full
         assert not np.shares_memory(got, full)
+    assert same_rows(full[1:3], full[1:3]) and not same_rows(full[1:3], full[1:3].copy())
+    assert not same_rows(full[1:3], full[2:4]) and not same_rows(full[:, :1], full[:, 1:])
+    assert not same_rows(full[1:3], full[1:3].view(np.int64))
     episodes = result_arrays({"episode": (np.dtype(np.int64), ())}, 3)["episode"]
     assert (episodes == -1).all()  # rows nobody wrote fail the merge's episode check

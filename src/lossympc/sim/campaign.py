@@ -856,7 +856,10 @@ class CampaignResult:
     ``summary.parquet``), ``risk`` the :func:`~lossympc.network.risk.campaign_risk` report,
     ``chunks_run``/``chunks_reused`` how many chunks this call computed / found done,
     ``episodes_run`` the episodes this call computed, ``seconds`` their wall-clock time
-    (after the design and the pool or cluster start), ``where`` where they ran.
+    (after the design and the pool or cluster start), ``where`` where they ran. After a
+    forked local pool, ``dataset``'s numeric arrays are memory this process maps shared
+    (:mod:`~lossympc.sim.shared_results`; the children have exited): a process forked from
+    this one later would share them, so copy them before writing to them there.
     """
 
     dataset: Any
@@ -1524,6 +1527,10 @@ def _run_campaign(
                 design_source, design_seconds = "computed", time.perf_counter() - t_design
             if check_x0:
                 check_initial_feasibility(EpisodeRunner(scenario, design, controller_factory))
+            # built here: a scenario and design that do not fit (SimulationError) leave no
+            # unfinished campaign either, with check_x0 off too
+            run_chunk = (_ChunkRunner(scenario, design, controller_factory)
+                         if dask_client is None and todo else None)  # fmt: skip
         except (LossyMPCError, ValueError, np.linalg.LinAlgError):
             if fresh and folder is not None:  # nothing ran: leave no unfinished campaign
                 (folder / MANIFEST_FILE).unlink(missing_ok=True)
@@ -1549,9 +1556,7 @@ def _run_campaign(
                 _store_chunk(chunk_dir, j, start, stop, result, campaign_id)
             done[j] = result  # merged from memory: the arrays just written, not re-read
 
-        run_chunk = None
-        if dask_client is None and todo:
-            run_chunk = _ChunkRunner(scenario, design, controller_factory)
+        if run_chunk is not None:
             run_chunk.warm_up(seed)
         pool = None
         if plan == "local":  # forked before the progress bar: no thread of ours at the fork

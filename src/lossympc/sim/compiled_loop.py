@@ -148,8 +148,9 @@ class CompiledLoop:
         buf = lane.buffer
         self.bufK = np.ascontiguousarray(buf.K)
         self.bufPhi = np.ascontiguousarray(buf.Phi_K)
-        self.A, self.B = np.ascontiguousarray(runner.A), np.ascontiguousarray(runner.B)
-        self.C = np.ascontiguousarray(runner.C) if of else np.zeros((0, n))
+        A, B, Cm = runner._plant  # those of the Python loop's maps
+        self.A, self.B = np.ascontiguousarray(A), np.ascontiguousarray(B)
+        self.C = np.ascontiguousarray(Cm) if of else np.zeros((0, n))
         self.runner = runner  # x0 and x̂0 are read from it at each block, as the Python loop does
         self.fns = np.array(fns, dtype=np.int64)  # update, solve, gemv, ddot, clock
         self.addr = np.array(
@@ -291,14 +292,15 @@ def _result_offset() -> int:
 
 
 def _fits(runner: Any, ctrl: Any) -> bool:
-    """The runner's plant, sensor and start have the controller's dimensions (a design
-    made for another scenario may not; the Python loop then broadcasts or fails, and the
-    kernel, which addresses arrays by pointer, must not run)."""
+    """The runner's plant, sensor and start have the controller's dimensions. The runner
+    checks them when it is built (``EpisodeRunner``); checked again here because the
+    kernel addresses arrays by pointer (a start replaced by one of another length)."""
     n, m = ctrl.n, ctrl.m
-    ok = runner.A.shape == (n, n) and runner.B.shape == (n, m)
+    A, B, Cm = runner._plant
+    ok = A.shape == (n, n) and B.shape == (n, m)
     ok = ok and np.shape(runner.x0) == (n,) and np.shape(runner.xhat0) == (n,)
     if ctrl.output_feedback:
-        ok = ok and runner.C.shape == (ctrl.observer.C.shape[0], n)
+        ok = ok and Cm.shape == (ctrl.observer.C.shape[0], n)
     return ok and runner.output_feedback == ctrl.output_feedback
 
 

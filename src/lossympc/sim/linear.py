@@ -305,9 +305,9 @@ class EpisodeRunner:
 
     Raises :class:`SimulationError` when the scenario and the design disagree in a
     dimension (states, inputs, the observer's outputs, ``x0``, ``e0``, ``W``, ``V``).
-    Attributes read by the loops (``sensor``, ``actuator``, the samplers, ``A``, ``B``,
-    ``C``, ``x0``) may be replaced between calls (the compiled loop is rebuilt), not
-    changed in place.
+    ``sensor``, ``actuator`` and the samplers may be replaced between calls (both loops
+    use the new ones), not changed in place; the plant and sensor matrices ``A``, ``B``,
+    ``C`` are fixed when the runner is built (build another runner to change them).
     """
 
     def __init__(
@@ -368,6 +368,8 @@ class EpisodeRunner:
         #: ``x+ = A x + B u + w`` and ``y = C x + v`` as every loop evaluates them
         self.plant_map = AffineMap(self.A, self.B)
         self.sensor_map = AffineMap(self.C)
+        #: the matrices both loops use (the maps above copy them; so does the compiled loop)
+        self._plant = (self.A, self.B, self.C)
         self._scratches: dict[tuple[int, int], _Scratch] = {}
         self._draw_scratch: dict[tuple[int, int], _Draws] = {}
         # engine choice -> ((loop, draws), the inputs they were built from)
@@ -526,12 +528,13 @@ class EpisodeRunner:
         return got[0]
 
     def _compiled_inputs(self) -> tuple[Any, ...]:
-        """What the compiled parts copied when built: a runner attribute replaced since (a
-        channel, a sampler, the plant, the start, lane 0's controller) rebuilds them, as the
-        Python loop reads the new one. Arrays changed in place are not seen: replace them."""
+        """What the compiled parts copied when built and the Python loop reads at each call:
+        one replaced since (a channel, a sampler, lane 0's controller or buffer) rebuilds
+        them. (The plant and sensor matrices are fixed when the runner is built, for both
+        loops: :attr:`_plant`; the start is read at each call by both.)"""
         lane = self._lanes[0]
-        return (self.sensor, self.actuator, self.w_sampler, self.v_sampler, self.A, self.B,
-                self.C, self.x0, self.xhat0, lane.ctrl, lane.buffer)  # fmt: skip
+        return (self.sensor, self.actuator, self.w_sampler, self.v_sampler, lane.ctrl,
+                lane.buffer)  # fmt: skip
 
     def _scratch(self, steps: int, lanes: int) -> _Scratch:
         sc = self._scratches.get((steps, lanes))

@@ -11,12 +11,18 @@ cost each child ~8 ms per 1000 thesis-ch2 episodes (pickled, written through the
 64 kB at a time, read and unpickled here): 0.08 s of a 0.65 s two-worker campaign of
 10,000 episodes (``benchmarks/bench_campaign.py --parts workers``).
 
-Safety. Chunks are disjoint row ranges, so no two children write the same bytes; this
+Safety. Chunks are disjoint row ranges, so no two processes write the same bytes; this
 process reads a chunk's rows only after the child's reply for that chunk arrived (the reply
-is sent after the rows are written). An array whose dtype or trailing shape differs from the layout
-(none does: the layout is taken from a full episode of the same runner) is sent over the
-pipe as before. The ``episode`` column starts at -1, so rows that no child wrote fail the
-merge's check that episodes ``0 .. N-1`` are all there.
+is sent after the rows are written), and the pool's children have exited before the merge
+copies chunks read back by ``--resume`` into the region. The layout is taken from a full
+episode of the same runner, so every numeric array fits it (one that did not would be
+refused by ``run_many``'s ``out`` check; :meth:`SharedResults.put` sends an array that
+does not fit over the pipe). The ``episode`` column starts at -1, so rows that nobody
+wrote fail the merge's check that episodes ``0 .. N-1`` are all there.
+
+A campaign's returned dataset holds these arrays: memory this process maps shared (its
+children have exited). A process forked from it later shares them too, so writes there
+would be seen here; copy the arrays first where that matters.
 """
 
 from __future__ import annotations
