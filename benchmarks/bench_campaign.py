@@ -29,7 +29,9 @@ same process, with the 1-minute load average beside it (the machine is shared).
    identical. ``--worker-pairs`` pairs, interleaved (1, W, W, 1, ...), median and range of
    the speed-ups; before each pair, the machine's parallel capacity: W forked processes
    running the bare loop at once against one alone (a shared or hyper-threaded machine
-   gives less than W; the pool cannot beat it).
+   gives less than W; the pool cannot beat it). Each run also records the CPU time the
+   hypervisor took from this VM while it ran (``/proc/stat``'s ``steal``, all vCPUs), and
+   the speed-ups are also given over the pairs in which less than 1 % was taken.
 4. ``phases``: seconds per phase of ``simulate --workers W`` (benchmarks/profile_simulate.py
    in a subprocess), empty design cache and cached.
 
@@ -59,6 +61,24 @@ from lossympc.sim.results import load_results
 
 def load() -> float:
     return round(os.getloadavg()[0], 2)
+
+
+def steal_s() -> float | None:
+    """CPU seconds the hypervisor has given this VM's vCPUs to others since boot, over all
+    vCPUs (``/proc/stat``'s ``steal`` column); ``None`` where the kernel does not say. The
+    difference across a run is time the run's cores were taken from it: a noisy host made
+    visible (cache and memory contention from neighbours are not in it)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK") if fields[0] == "cpu" else None
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _stolen(before: float | None) -> float | None:
+    after = steal_s()
+    return None if before is None or after is None else after - before
 
 
 def limit_of(step_time: np.ndarray, steps: int) -> float:
@@ -165,11 +185,12 @@ def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> 
         folder = tmp / f"cli-{len(out)}"
         cmd = [exe, "simulate", scenario, *sets, "--out", str(folder), "--episodes",
                str(episodes), "--workers", "1"]  # fmt: skip
-        before = load()
+        before, st0 = load(), steal_s()
         c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
+        stolen = _stolen(st0)
         c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
         ds, _ = load_results(folder)
@@ -181,7 +202,7 @@ def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> 
                                  "--episodes", str(episodes), "--workers", "1"]),
             "wall_s": wall, "episodes_per_s": episodes / wall, "limit_per_s": lim,
             "fraction_of_limit": episodes / wall / lim, "load_average": [before, load()],
-            "cpu_s": cpu, "cpu_fraction_of_limit": episodes / cpu / lim,
+            "cpu_s": cpu, "cpu_fraction_of_limit": episodes / cpu / lim, "stolen_s": stolen,
             "design_line": next((ln for ln in proc.stdout.splitlines()
                                  if ln.startswith("design:")), ""),
         }  # fmt: skip
@@ -191,7 +212,7 @@ def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> 
               f"{tot:.0f}/s, {row['fraction_of_limit']:.1%} of the median-step limit "
               f"{lim:.0f}/s; CPU {cpu:.2f} s = "
               f"{row['cpu_fraction_of_limit']:.1%}; {row['design_line']}; "
-              f"load {row['load_average']}", flush=True)
+              f"load {row['load_average']}; stolen by the host {_fmt_s(stolen)}", flush=True)
     return out
 
 
@@ -281,12 +302,13 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
         rows: dict[str, Any] = {"parallel_capacity": capacity}
         results = {}
         for w in ((1, workers) if r % 2 == 0 else (workers, 1)):
-            before = load()
+            before, st0 = load(), steal_s()
             c0, k0 = time.process_time(), resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             res = run_campaign(problem, design, tmp / f"w{w}-{r}", episodes, 0, workers=w,
                                progress=False)  # fmt: skip
             wall = time.perf_counter() - t0
+            stolen = _stolen(st0)
             k1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers, once reaped
             client_cpu = time.process_time() - c0
             workers_cpu = (k1.ru_utime - k0.ru_utime) + (k1.ru_stime - k0.ru_stime)
@@ -297,13 +319,13 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
                 "wall_s": wall, "episodes_per_wall_s": episodes / wall,
                 "client_cpu_s": client_cpu, "workers_cpu_s": workers_cpu,
                 "fraction_of_one_core_limit": episodes / res.seconds / lim, "where": res.where,
-                "load_average": [before, load()],
+                "load_average": [before, load()], "stolen_s": stolen,
             }  # fmt: skip
             print(f"pair {r}, workers={w}: episodes {res.seconds:.2f} s = "
                   f"{episodes / res.seconds:.0f} episodes/s; whole run_campaign {wall:.2f} s "
                   f"= {episodes / wall:.0f}/s ({res.where}); CPU client {client_cpu:.2f} s + "
-                  f"workers {workers_cpu:.2f} s; load {rows[f'workers={w}']['load_average']}",
-                  flush=True)  # fmt: skip
+                  f"workers {workers_cpu:.2f} s; load {rows[f'workers={w}']['load_average']}; "
+                  f"stolen by the host {_fmt_s(stolen)}", flush=True)  # fmt: skip
         for name in ("x", "u", "xhat", "u_source"):
             np.testing.assert_array_equal(results[1].dataset[name].values,
                                           results[workers].dataset[name].values)
@@ -351,7 +373,31 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
               f"[range]: episodes {out['speedup_quiet']:.2f}x {_rng(out['speedup_quiet_range'])}, "
               f"whole run {out['speedup_whole_run_quiet']:.2f}x "
               f"{_rng(out['speedup_whole_run_quiet_range'])}", flush=True)  # fmt: skip
+    # the pairs in which the hypervisor took (almost) nothing from either run: less than 1 %
+    # of the run's core-seconds (wall x cores)
+    cores = os.cpu_count() or 1
+    unstolen = [r for r in runs if all(
+        r[f"workers={w}"]["stolen_s"] is not None
+        and r[f"workers={w}"]["stolen_s"] < 0.01 * r[f"workers={w}"]["wall_s"] * cores
+        for w in (1, workers))]  # fmt: skip
+    out["unstolen_pairs"] = len(unstolen)
+    if unstolen:
+        for key in ("speedup", "speedup_whole_run"):
+            vals = [r[key] for r in unstolen]
+            out[f"{key}_unstolen"] = float(np.median(vals))
+            out[f"{key}_unstolen_range"] = [min(vals), max(vals)]
+        print(f"median of the {len(unstolen)} pairs with < 1 % of their core time stolen by the "
+              f"host [range]: episodes {out['speedup_unstolen']:.2f}x "
+              f"{_rng(out['speedup_unstolen_range'])}, whole run "
+              f"{out['speedup_whole_run_unstolen']:.2f}x "
+              f"{_rng(out['speedup_whole_run_unstolen_range'])}", flush=True)  # fmt: skip
+    else:
+        print("no pair with < 1 % of its core time stolen by the host", flush=True)
     return out
+
+
+def _fmt_s(v: float | None) -> str:
+    return "unknown" if v is None else f"{v:.2f} s"
 
 
 def _rng(r: list[float]) -> str:
