@@ -353,47 +353,44 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
           f"{out['speedup_whole_run']:.2f}x {_rng(out['speedup_whole_run_range'])}; "
           f"{workers} bare loops in parallel {out['parallel_capacity']:.2f}x "
           f"{_rng(out['parallel_capacity_range'])}", flush=True)  # fmt: skip
-    # two readings of "on an idle machine" that a shared host's bursts (one pair can give
+    # three readings of "on an idle machine" that a shared host's bursts (one pair can give
     # 1.2x, the next 2.5x) do not move as much: noise only adds time, so the fastest run of
-    # each kind is the nearest to idle; and the pairs measured while the machine gave the
-    # W bare loops at least 0.95 W times one alone
+    # each kind is the nearest to idle; the pairs measured while the machine gave the W bare
+    # loops at least 0.95 W times one alone; and the pairs from which the hypervisor took
+    # less than 1 % of either run's core-seconds (wall x cores)
     for key, label in (("seconds", "episodes"), ("wall_s", "whole run")):
         fast = {w: min(r[f"workers={w}"][key] for r in runs) for w in (1, workers)}
         out[f"speedup_of_fastest_{key}"] = fast[1] / fast[workers]
         print(f"speed-up of the fastest runs, {label}: {fast[1]:.3f} s / {fast[workers]:.3f} s = "
               f"{fast[1] / fast[workers]:.2f}x", flush=True)  # fmt: skip
-    quiet = [r for r in runs if r["parallel_capacity"] >= 0.95 * workers]
-    out["quiet_pairs"] = len(quiet)
-    if quiet:
-        for key in ("speedup", "speedup_whole_run"):
-            vals = [r[key] for r in quiet]
-            out[f"{key}_quiet"] = float(np.median(vals))
-            out[f"{key}_quiet_range"] = [min(vals), max(vals)]
-        print(f"median of the {len(quiet)} pairs with a parallel capacity >= {0.95 * workers:.2f}x "
-              f"[range]: episodes {out['speedup_quiet']:.2f}x {_rng(out['speedup_quiet_range'])}, "
-              f"whole run {out['speedup_whole_run_quiet']:.2f}x "
-              f"{_rng(out['speedup_whole_run_quiet_range'])}", flush=True)  # fmt: skip
-    # the pairs in which the hypervisor took (almost) nothing from either run: less than 1 %
-    # of the run's core-seconds (wall x cores)
     cores = os.cpu_count() or 1
-    unstolen = [r for r in runs if all(
-        r[f"workers={w}"]["stolen_s"] is not None
-        and r[f"workers={w}"]["stolen_s"] < 0.01 * r[f"workers={w}"]["wall_s"] * cores
-        for w in (1, workers))]  # fmt: skip
-    out["unstolen_pairs"] = len(unstolen)
-    if unstolen:
-        for key in ("speedup", "speedup_whole_run"):
-            vals = [r[key] for r in unstolen]
-            out[f"{key}_unstolen"] = float(np.median(vals))
-            out[f"{key}_unstolen_range"] = [min(vals), max(vals)]
-        print(f"median of the {len(unstolen)} pairs with < 1 % of their core time stolen by the "
-              f"host [range]: episodes {out['speedup_unstolen']:.2f}x "
-              f"{_rng(out['speedup_unstolen_range'])}, whole run "
-              f"{out['speedup_whole_run_unstolen']:.2f}x "
-              f"{_rng(out['speedup_whole_run_unstolen_range'])}", flush=True)  # fmt: skip
-    else:
-        print("no pair with < 1 % of its core time stolen by the host", flush=True)
+
+    def unstolen(run: dict[str, Any]) -> bool:  # the hypervisor took < 1 % of its core-s
+        return run["stolen_s"] is not None and run["stolen_s"] < 0.01 * run["wall_s"] * cores
+
+    quiet = [r for r in runs if r["parallel_capacity"] >= 0.95 * workers]
+    calm = [r for r in runs if unstolen(r["workers=1"]) and unstolen(r[f"workers={workers}"])]
+    _subset_medians(out, runs, "quiet", quiet, f"with a parallel capacity >= {0.95 * workers:.2f}x")
+    _subset_medians(out, runs, "unstolen", calm, "with < 1 % of their core time stolen by the host")
     return out
+
+
+def _subset_medians(out: dict[str, Any], runs: list[dict[str, Any]], name: str,
+                    subset: list[dict[str, Any]], what: str) -> None:
+    """The speed-ups' median and range over ``subset`` of the pairs, into ``out`` as
+    ``speedup_<name>``, ``speedup_whole_run_<name>`` (and ``..._range``), printed."""
+    out[f"{name}_pairs"] = len(subset)
+    if not subset:
+        print(f"no pair of {len(runs)} {what}", flush=True)
+        return
+    for key in ("speedup", "speedup_whole_run"):
+        vals = [r[key] for r in subset]
+        out[f"{key}_{name}"] = float(np.median(vals))
+        out[f"{key}_{name}_range"] = [min(vals), max(vals)]
+    print(f"median of the {len(subset)} pairs {what} [range]: episodes "
+          f"{out[f'speedup_{name}']:.2f}x {_rng(out[f'speedup_{name}_range'])}, whole run "
+          f"{out[f'speedup_whole_run_{name}']:.2f}x {_rng(out[f'speedup_whole_run_{name}_range'])}",
+          flush=True)  # fmt: skip
 
 
 def _fmt_s(v: float | None) -> str:
