@@ -164,6 +164,12 @@ def test_state_words_are_numpys_and_the_python_ints_join_them(seed, eps):
             assert ints[r][j] == (state, inc)
 
 
+def test_no_streams_still_give_one_row_per_episode():
+    """``streams=0``: an empty list per episode (an earlier join by slicing gave none)."""
+    assert pcg64_states(3, [0, 1, 2], streams=0) == [[], [], []]
+    assert pcg64_state_words(3, [0, 1], streams=0).shape == (2, 0, 4)
+
+
 # --------------------------------------------------------------------------- whole groups
 
 

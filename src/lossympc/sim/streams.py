@@ -124,11 +124,8 @@ def pcg64_states(
 
     ``seed`` and the episodes are ints >= 0 (validated by the caller).
     """
-    w = pcg64_state_words(seed, episodes, streams).reshape(-1, 4)
-    st_hi, st_lo, inc_hi, inc_lo = (w[:, c].tolist() for c in range(4))
-    flat = [((a << 64) | b, (c << 64) | d)
-            for a, b, c, d in zip(st_hi, st_lo, inc_hi, inc_lo, strict=True)]  # fmt: skip
-    return [flat[r * streams : (r + 1) * streams] for r in range(len(flat) // max(streams, 1))]
+    words = pcg64_state_words(seed, episodes, streams)
+    return [[((a << 64) | b, (c << 64) | d) for a, b, c, d in row] for row in words.tolist()]
 
 
 def pcg64_state_words(seed: int, episodes: Sequence[int], streams: int = 4) -> np.ndarray:
