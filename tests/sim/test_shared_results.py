@@ -1,7 +1,8 @@
 """The chunks' numeric arrays in memory shared with forked pool children
 (:mod:`lossympc.sim.shared_results`): what a child writes is what the parent reads, row for
-row, across a real fork; arrays that do not fit the layout go over the pipe; rows nobody
-wrote fail the merge's episode check; a pool chunk sends only its strings and summary.
+row, across a real fork; arrays that are not their shared rows go over the pipe; rows
+nobody wrote fail the merge's episode check; a pool chunk sends only its strings and
+summary.
 
 The system is not the thesis' one: coupled, open-loop unstable, 4 states, 2 outputs."""
 
@@ -48,12 +49,16 @@ def test_layout_leaves_out_strings_and_keeps_trailing_shapes(runner):
     assert got["feasible"][0] == np.dtype(bool)
 
 
-def test_put_and_take_round_trip_in_order_and_send_what_does_not_fit():
+def test_put_keeps_the_arrays_written_in_place_and_sends_the_rest_in_order():
     shared = SharedResults(_layout(), 10)
     assert (shared.arrays["episode"] == -1).all()  # unwritten rows are not episodes
     rng = np.random.default_rng(3)
     a = _chunk(4, 7, rng)
-    a["x"] = a["x"].astype(np.float32)  # another dtype than the layout's: sent
+    rows = {k: shared.arrays[k][4:7] for k in ("ok", "episode")}
+    for k, v in rows.items():  # as the episode loop does with run_many's out
+        v[...] = a[k]
+        a[k] = v
+    a["x"] = a["x"].astype(np.float32)  # not its shared rows (another dtype): sent
     rest, order = shared.put(4, 7, a)
     assert set(rest) == {"x", "status"} and order == ("x", "ok", "status", "episode")
     got = shared.take(4, 7, rest, order)
@@ -62,35 +67,39 @@ def test_put_and_take_round_trip_in_order_and_send_what_does_not_fit():
         np.testing.assert_array_equal(got[k], a[k])
     assert got["x"].dtype == np.float32
     assert (shared.arrays["episode"][:4] == -1).all() and (shared.arrays["episode"][7:] == -1).all()
-    wrong = _chunk(0, 2, rng)
-    wrong["ok"] = np.ones((2, 4), dtype=bool)  # another trailing shape: sent
-    rest, _ = shared.put(0, 2, wrong)
-    assert "ok" in rest and not shared.arrays["ok"][:2].any()
+    fresh = _chunk(0, 2, rng)  # arrays of the right layout that are not the rows: sent, not lost
+    rest, _ = shared.put(0, 2, fresh)
+    assert set(rest) == set(fresh) and (shared.arrays["episode"][:2] == -1).all()
 
 
-def _child_writes(shared, start, stop, seed, q):
-    rest, order = shared.put(start, stop, _chunk(start, stop, np.random.default_rng(seed)))
+def _child_runs(runner, shared, start, stop, q):
+    arrays, _ = runner(5, start, stop, shared.arrays)
+    rest, order = shared.put(start, stop, campaign._strings_as_bytes(arrays))
     q.put((sorted(rest), order))
 
 
 @FORK
-def test_what_forked_children_write_is_what_the_parent_reads():
-    shared = SharedResults(_layout(), 9)
+def test_what_forked_children_write_is_what_the_parent_reads(runner):
+    """Two forked children run their chunks into the shared rows (the pool's path): the
+    parent reads the episodes a run in this process gives, and the children sent only
+    their strings."""
+    runner.warm_up(5)
+    shared = SharedResults(runner.layout, 9)
     ctx = mp.get_context("fork")
     q = ctx.Queue()
-    procs = [ctx.Process(target=_child_writes, args=(shared, a, b, a, q))
+    procs = [ctx.Process(target=_child_runs, args=(runner, shared, a, b, q))
              for a, b in ((0, 4), (4, 9))]  # fmt: skip
     for p in procs:
         p.start()
-    replies = [q.get(timeout=30) for _ in procs]
+    replies = [q.get(timeout=60) for _ in procs]
     for p in procs:
         p.join(30)
         assert p.exitcode == 0
-    assert all(rest == ["status"] for rest, _ in replies)
-    for a, b in ((0, 4), (4, 9)):
-        want = _chunk(a, b, np.random.default_rng(a))
-        for k in ("x", "ok", "episode"):
-            np.testing.assert_array_equal(shared.arrays[k][a:b], want[k])
+    assert all(rest == ["status", "u_source"] for rest, _ in replies)
+    want, _ = runner(5, 0, 9)
+    for k in shared.arrays:
+        if k not in ("solve_time", "step_time"):  # clocks, not results
+            np.testing.assert_array_equal(shared.arrays[k], want[k], err_msg=k)
 
 
 def test_a_pool_chunk_sends_only_strings_and_summary(runner, monkeypatch):
@@ -154,5 +163,7 @@ def test_the_merge_copies_only_the_parts_that_are_not_their_rows():
     assert same_rows(full[1:3], full[1:3]) and not same_rows(full[1:3], full[1:3].copy())
     assert not same_rows(full[1:3], full[2:4]) and not same_rows(full[:, :1], full[:, 1:])
     assert not same_rows(full[1:3], full[1:3].view(np.int64))
+    full.flags.writeable = False  # parts that are its rows are not written again
+    assert campaign._stacked([full[:2], full[2:]], full) is full
     episodes = result_arrays({"episode": (np.dtype(np.int64), ())}, 3)["episode"]
     assert (episodes == -1).all()  # rows nobody wrote fail the merge's episode check

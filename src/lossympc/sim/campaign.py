@@ -627,7 +627,7 @@ class _LocalPool:
         self.method = _START_METHOD
         self._payload = payload if self.method == "fork" else pickle.dumps(payload)
         self._runner = runner if self.method == "fork" else None  # inherited by the children
-        #: forked: the shared memory the children copy their chunks' numeric arrays into
+        #: forked: the shared memory every chunk's episode loop writes its numeric arrays into
         #: (rows = episodes 0 .. ``episodes``-1; needs the runner's layout, from its warm-up)
         self.shared: Any = None
         layout = getattr(self._runner, "layout", None)

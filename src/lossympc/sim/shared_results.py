@@ -16,8 +16,8 @@ process reads a chunk's rows only after the child's reply for that chunk arrived
 is sent after the rows are written), and the pool's children have exited before the merge
 copies chunks read back by ``--resume`` into the region. The layout is taken from a full
 episode of the same runner, so every numeric array fits it (one that did not would be
-refused by ``run_many``'s ``out`` check; :meth:`SharedResults.put` sends an array that
-does not fit over the pipe). The ``episode`` column starts at -1, so rows that nobody
+refused by ``run_many``'s ``out`` check; :meth:`SharedResults.put` sends any array that
+is not its shared rows over the pipe). The ``episode`` column starts at -1, so rows that nobody
 wrote fail the merge's check that episodes ``0 .. N-1`` are all there.
 
 A campaign's returned dataset holds these arrays: memory this process maps shared (its
@@ -96,18 +96,13 @@ class SharedResults:
     def put(
         self, start: int, stop: int, arrays: Mapping[str, np.ndarray]
     ) -> tuple[dict[str, Any], tuple[str, ...]]:
-        """In a child: copy the arrays that fit the layout into rows ``start .. stop-1``
-        (those the chunk wrote there itself stay); returns the others (to send over the
-        pipe) and the names in their order."""
-        rest: dict[str, Any] = {}
-        for k, v in arrays.items():
-            dst = self.arrays.get(k)
-            if dst is not None and v.dtype == dst.dtype and v.shape == (stop - start,
-                                                                        *dst.shape[1:]):
-                if not same_rows(v, dst[start:stop]):  # (written in place: nothing to copy)
-                    dst[start:stop] = v
-            else:
-                rest[k] = v
+        """In a child, after the chunk's episode loop wrote its numeric arrays into rows
+        ``start .. stop-1`` (``run_many``'s ``out``): the arrays that are not those rows (the
+        strings; any other array, sent rather than lost) to send over the pipe, and the
+        names of all in their order."""
+        mine = self.arrays
+        rest = {k: v for k, v in arrays.items()
+                if k not in mine or not same_rows(v, mine[k][start:stop])}  # fmt: skip
         return rest, tuple(arrays)
 
     def take(
