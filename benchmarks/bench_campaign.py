@@ -81,6 +81,12 @@ def _stolen(before: float | None) -> float | None:
     return None if before is None or after is None else after - before
 
 
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bit for bit (NaN where an older plan plays equals itself; -0.0 is not +0.0)."""
+    return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(
+        np.ascontiguousarray(a).view(np.uint8), np.ascontiguousarray(b).view(np.uint8))
+
+
 def limit_of(step_time: np.ndarray, steps: int) -> float:
     """The median-step limit ``1 / (median step_time x steps)`` (the figure of earlier
     stops). Not a bound when the step times are skewed: a loop with no overhead at all
@@ -142,9 +148,8 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
             loads.append(load())
             differ = [k for k, v in arrays["python"].items()
                       if k not in ("solve_time", "step_time")
-                      and not np.array_equal(arrays["auto"][k], v,
-                                             equal_nan=v.dtype.kind == "f")]  # fmt: skip
-            if differ:  # (xbar is NaN where an older plan plays: NaN equals NaN here)
+                      and not _same_bits(arrays["auto"][k], v)]  # fmt: skip
+            if differ:
                 raise AssertionError(f"repeat {r}: the loops' records differ in {differ}")
     finally:
         if before is None:
@@ -357,7 +362,7 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
     # 1.2x, the next 2.5x) do not move as much: noise only adds time, so the fastest run of
     # each kind is the nearest to idle; the pairs measured while the machine gave the W bare
     # loops at least 0.95 W times one alone; and the pairs from which the hypervisor took
-    # less than 1 % of either run's core-seconds (wall x cores)
+    # less than 1 % of either run's core-seconds (wall x the cores it uses)
     for key, label in (("seconds", "episodes"), ("wall_s", "whole run")):
         fast = {w: min(r[f"workers={w}"][key] for r in runs) for w in (1, workers)}
         out[f"speedup_of_fastest_{key}"] = fast[1] / fast[workers]
@@ -365,11 +370,12 @@ def bench_workers(problem: Any, design: Any, episodes: int, workers: int, tmp: P
               f"{fast[1] / fast[workers]:.2f}x", flush=True)  # fmt: skip
     cores = os.cpu_count() or 1
 
-    def unstolen(run: dict[str, Any]) -> bool:  # the hypervisor took < 1 % of its core-s
-        return run["stolen_s"] is not None and run["stolen_s"] < 0.01 * run["wall_s"] * cores
+    def unstolen(run: dict[str, Any], w: int) -> bool:  # < 1 % of the core-s it could use
+        used = min(w, cores)  # steal builds up only on vCPUs that want to run
+        return run["stolen_s"] is not None and run["stolen_s"] < 0.01 * run["wall_s"] * used
 
     quiet = [r for r in runs if r["parallel_capacity"] >= 0.95 * workers]
-    calm = [r for r in runs if unstolen(r["workers=1"]) and unstolen(r[f"workers={workers}"])]
+    calm = [r for r in runs if all(unstolen(r[f"workers={w}"], w) for w in (1, workers))]
     _subset_medians(out, runs, "quiet", quiet, f"with a parallel capacity >= {0.95 * workers:.2f}x")
     _subset_medians(out, runs, "unstolen", calm, "with < 1 % of their core time stolen by the host")
     return out
