@@ -144,38 +144,52 @@ def test_a_design_for_other_outputs_is_refused(monkeypatch):
         EpisodeRunner(one, design)
 
 
-def test_the_kernel_keeps_off_a_runner_changed_after_its_build(monkeypatch):
-    """The kernel's own guard (``_fits``), for a runner whose start was replaced by one of
-    another length after the build check: the Python loop runs instead (and fails or
-    broadcasts as NumPy does)."""
+def test_the_kernel_keeps_off_a_lane_0_controller_of_another_plant(monkeypatch):
+    """The kernel's own guard (``_fits``), for lane 0's controller replaced after the
+    build check by one designed for another plant (2 states against the runner's 4): the
+    compiled loop is not built (it would address the runner's arrays with the wrong
+    sizes), the Python loop runs instead."""
+    from lossympc.sim.linear import _Lane
+
     monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
     sc, design = CASES["coupled-4-state"]()
     runner = EpisodeRunner(sc, design)
-    runner.x0 = np.zeros(runner.n + 1)
+    assert compiled_loop.build(runner) is not None
+    sc2, design2 = CASES["thesis-ch2"]()
+    other = make_controller(design2, sc2)
+    runner._lanes[0] = _Lane(other, other.make_buffer())
+    assert compiled_loop.build(runner) is None
     with contextlib.suppress(ValueError, ControlError):
         runner.run_many(0, [0, 1])
     assert runner.engine == "python"
 
 
-@pytest.mark.parametrize("engine", ["auto", "python"])
-def test_plant_matrices_replaced_after_the_build_change_neither_loop(engine, monkeypatch):
-    """A, B, C are fixed when the runner is built, for both loops (the Python loop's maps
-    copy them; the compiled loop takes the same copies, even when it is rebuilt because a
-    channel was replaced): replacing them changes no result."""
-    from lossympc.network.channels import Bernoulli
+_FIXED = ("A", "B", "C", "x0", "e0", "xhat0")
 
-    monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
-    sc, design = CASES["thesis-ch2"]()
-    fresh = EpisodeRunner(sc, design)
-    fresh.sensor = Bernoulli(0.3)
-    want = fresh.run_many(2, range(4))
+
+def test_the_plant_and_start_are_fixed_when_the_runner_is_built(monkeypatch):
+    """Both loops copy A, B, C, x0, e0, x̂0 when they are built, so the runner refuses a
+    new one (an AttributeError naming the fix) and an edit in place (read-only arrays);
+    the scenario's own arrays are copied, not frozen; results after the refused attempts
+    are those of a fresh runner. Before, replacing ``runner.A`` was silently ignored by
+    both loops, and a replaced ``x0`` was broadcast by the Python loop but refused by the
+    compiled one."""
+    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
+    sc, design = CASES["coupled-4-state"]()
+    writeable = {k: getattr(sc, k).flags.writeable for k in ("A", "B", "C", "x0")}
     runner = EpisodeRunner(sc, design)
-    runner.run_many(2, range(4))
-    runner.A, runner.B, runner.C = runner.A * 0.5, runner.B * 2.0, runner.C * 1.5
-    runner.sensor = Bernoulli(0.3)  # rebuilds the compiled parts
-    got = runner.run_many(2, range(4))
-    assert runner.engine == ("compiled" if engine == "auto" else "python")
-    _assert_bits(got, want, engine)
+    want = EpisodeRunner(sc, design).run_many(3, range(5))
+    for name in _FIXED:
+        value = getattr(runner, name)
+        with pytest.raises(AttributeError, match=rf"EpisodeRunner\.{name} is fixed.*another"):
+            setattr(runner, name, value * 2.0)
+        with pytest.raises(ValueError, match="read-only"):
+            value[...] = 0.0
+    assert {k: getattr(sc, k).flags.writeable for k in writeable} == writeable
+    np.testing.assert_array_equal(runner.xhat0, np.asarray(sc.x0) - runner.e0)
+    got = runner.run_many(3, range(5))
+    assert runner.engine == "compiled"
+    _assert_bits(got, want, "after the refused replacements")
 
 
 def test_a_channel_replaced_after_a_run_is_used(monkeypatch):
@@ -247,14 +261,28 @@ def test_engine_python_keeps_the_interpreted_loop(monkeypatch):
     assert len(runner._lanes) == 1  # the compiled loop builds no extra lanes
 
 
-def test_a_kernel_cached_with_other_codes_keeps_the_python_loop(monkeypatch):
-    """Numba's cache freezes the codes the kernel read (it is keyed to the kernel's file
-    only): a status code changed elsewhere since is seen by build(), which keeps Python."""
-    monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
-    sc, design = _problem([])
-    assert compiled_loop.build(EpisodeRunner(sc, design)) is not None
-    monkeypatch.setattr(compiled_loop, "THETA_CODE", compiled_loop.THETA_CODE + 1)
-    assert compiled_loop.build(EpisodeRunner(sc, design)) is None
+def test_the_kernel_records_the_codes_it_is_given_at_run_time(monkeypatch):
+    """The status and source codes reach the kernel at run time (Numba's disk cache is
+    keyed to the kernel's file and freezes the globals it read): with another theta code,
+    and the sources numbered backwards, the compiled loop still gives the Python loop's
+    records bit for bit, on a case with theta-only infeasible steps and every source.
+    A kernel that kept its own copies would record the old codes, read as other names."""
+    from lossympc.network.buffer import Source
+    from lossympc.sim import linear
+
+    sc, design = _wild_nominal()
+    _, want = _run(sc, design, "python", monkeypatch)
+    assert (want["status"] == "infeasible (theta-only constraint)").any()
+    assert {"new", "buffer", "terminal", "none"} <= set(want["u_source"].ravel())
+    members = list(Source)
+    monkeypatch.setattr(compiled_loop, "THETA_CODE", compiled_loop.THETA_CODE + 7)
+    monkeypatch.setattr(linear, "_SOURCE_CODE", {s: len(members) - 1 - i
+                                                 for i, s in enumerate(members)})  # fmt: skip
+    monkeypatch.setattr(linear, "_SOURCE_NAMES",
+                        np.array([s.value for s in reversed(members)], dtype="<U8"))  # fmt: skip
+    runner, got = _run(sc, design, "auto", monkeypatch)
+    assert runner.engine == "compiled"
+    _assert_bits(got, want, "codes given at run time")
 
 
 def test_runners_the_kernel_does_not_cover_keep_the_python_loop(monkeypatch):

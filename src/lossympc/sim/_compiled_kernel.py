@@ -17,21 +17,8 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from lossympc.sim.compiled_loop import THETA_CODE
-
-NEW, BUFFER, TERMINAL, ZERO, NONE = 0, 1, 2, 3, 4  # Source's members, in order
 NONFINITE = 1  # run_block's return code: theta held NaN or inf
 _D = 8  # bytes per float64
-
-
-@nb.njit(cache=True)
-def codes():  # noqa: ANN201
-    """The codes compiled into the kernel: ``(THETA_CODE, NONFINITE, NEW, BUFFER, TERMINAL,
-    ZERO, NONE)``. Numba's disk cache is keyed to this file only and freezes the globals it
-    read, so a kernel cached before ``THETA_CODE`` (defined in ``compiled_loop``) or
-    ``Source`` changed would keep the old codes; ``compiled_loop.build`` compares these
-    with the current ones and keeps the Python loop if they differ."""
-    return (THETA_CODE, NONFINITE, NEW, BUFFER, TERMINAL, ZERO, NONE)
 
 
 def _pointer(kind: types.Type):  # noqa: ANN202 - a Numba intrinsic
@@ -160,8 +147,13 @@ def _a(arr):  # noqa: ANN001, ANN202
 
 #: The entries of ``run_block``'s ``ints``, in order (``CompiledLoop`` builds the vector by
 #: these names; the unpacking below is the only other place that knows the order).
+#: The codes it records (``theta_code``: the status of a theta-only infeasible step; the
+#: ``u_source`` codes of ``Source``'s members) come in at run time, with the sizes: Numba's
+#: disk cache is keyed to this file and freezes the globals a kernel read, so codes kept in
+#: another module would go stale in a cached kernel.
 INTS = ("n", "m", "N", "nz", "ny", "nx0", "output_feedback", "plan_theta", "nd", "mk", "na",
-        "aux_lo", "no_warm", "zero_on_loss", "P", "chk_off", "aux_off", "result_off")  # fmt: skip
+        "aux_lo", "no_warm", "zero_on_loss", "P", "chk_off", "aux_off", "result_off",
+        "theta_code", "src_new", "src_buffer", "src_terminal", "src_zero", "src_none")  # fmt: skip
 
 
 @nb.njit(cache=True, nogil=True)
@@ -176,6 +168,8 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
     nd, mk, na, lo = ints[8], ints[9], ints[10], ints[11]
     no_warm, zero_on_loss, P = ints[12] != 0, ints[13] != 0, ints[14]
     coff, aoff = ints[15], ints[16]  # the theta-only checks and aux in t
+    THETA = ints[18]  # the codes recorded (INTS)
+    NEW, BUFFER, TERMINAL, ZERO, NONE = ints[19], ints[20], ints[21], ints[22], ints[23]
     b, steps = s_ok.shape
     F = n + 1 + m + ny  # _Estimate.full = [x̂ | 1 | u | y]
     x0off = 0 if nx0 > 0 else nz + m + n  # _Slot.x0
@@ -261,7 +255,7 @@ def run_block(ints, masks, eps, fns, addr, Mt1, dep, W, Ez, Et, Mrecv, Mlost, Ph
                 if pt[coff + i] < -eps:
                     below = True
             if below:
-                code = THETA_CODE
+                code = THETA
             else:
                 flag = _call_i32(fns[0], (masks[1] if cold else masks[0], work, prob))
                 if flag >= 0:

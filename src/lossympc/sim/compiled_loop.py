@@ -51,7 +51,8 @@ import numpy as np
 __all__ = ["CompiledLoop", "build", "engine_choice", "warm_up"]
 
 #: Status code of a theta-only constraint broken (DAQP's exit flags are small integers);
-#: the kernel's source codes are ``Source``'s members in order (new, buffer, ..., none).
+#: the kernel records it and the ``u_source`` codes of ``lossympc.sim.linear``, all passed
+#: in at run time (``_compiled_kernel.INTS``).
 THETA_CODE = 1 << 20
 
 
@@ -110,6 +111,8 @@ class CompiledLoop:
     """
 
     def __init__(self, runner: Any, parts: Any) -> None:
+        from lossympc.sim.linear import _SOURCE_CODE
+
         self._kernel, fns = parts
         lane = runner._lanes[0]
         ctrl = lane.ctrl
@@ -133,6 +136,8 @@ class CompiledLoop:
             "chk_off": (qp._chk.ctypes.data - qp._t.ctypes.data) // 8,  # in t
             "aux_off": (ctrl._aux.ctypes.data - qp._t.ctypes.data) // 8 if na else 0,
             "result_off": _result_offset(),
+            "theta_code": THETA_CODE,
+            **{f"src_{s.name.lower()}": code for s, code in _SOURCE_CODE.items()},
         }  # fmt: skip
         self.ints = np.array([fields[k] for k in self._kernel.INTS], dtype=np.int64)
         d = qp._direct
@@ -148,17 +153,18 @@ class CompiledLoop:
         buf = lane.buffer
         self.bufK = np.ascontiguousarray(buf.K)
         self.bufPhi = np.ascontiguousarray(buf.Phi_K)
-        A, B, Cm = runner._plant  # those of the Python loop's maps
-        self.A, self.B = np.ascontiguousarray(A), np.ascontiguousarray(B)
-        self.C = np.ascontiguousarray(Cm) if of else np.zeros((0, n))
-        self.runner = runner  # x0 and x̂0 are read from it at each block, as the Python loop does
+        # the runner's fixed plant and start (read-only arrays there): writeable copies, the
+        # array type the kernel is compiled for
+        self.A, self.B = np.array(runner.A, order="C"), np.array(runner.B, order="C")
+        self.C = np.array(runner.C, order="C") if of else np.zeros((0, n))
+        self.x0, self.xhat0 = np.array(runner.x0), np.array(runner.xhat0)
         self.fns = np.array(fns, dtype=np.int64)  # update, solve, gemv, ddot, clock
         self.addr = np.array(
             [qp._vec.ctypes.data, d.x.ctypes.data, C.addressof(d._res),
              C.addressof(d._work), C.addressof(d._prob)],
             dtype=np.int64,
         )  # fmt: skip
-        P = ctrl._cand.post.size
+        P = fields["P"]
         self.est = np.zeros((2, n + 1 + m + ny))  # two estimate buffers [x̂ | 1 | u | y]
         self.est[:, n] = 1.0
         self.post = np.zeros((2, P))  # two solution slots: the candidate and the plan
@@ -177,20 +183,22 @@ class CompiledLoop:
         rows = slice(start, start + b)
         dr = slice(0, b)
         n, m, p = self.n, self.m, self.ny if self.ny else self.n
-        x0 = np.ascontiguousarray(self.runner.x0, dtype=float)
-        xhat0 = np.ascontiguousarray(self.runner.xhat0, dtype=float)
-        # the kernel addresses these by pointer: their layout is checked here, every call
-        want = {"x": (b, steps, n), "x_final": (b, n), "xhat": (b, steps, n),
-                "xhat_final": (b, n), "xbar": (b, steps, n), "u": (b, steps, m),
-                "y": (b, steps, p)}  # fmt: skip
-        arrays = [(out[k][rows], shape) for k, shape in want.items()]
-        arrays += [(draws.w[dr], (b, steps, n)), (x0, (n,)), (xhat0, (n,))]
+        x0, xhat0 = self.x0, self.xhat0
+        # the kernel addresses these by pointer: their layout is checked here, every call,
+        # against the records run_many allocates (one list of shapes for both loops)
+        from lossympc.sim.linear import _record_shapes
+
+        shapes = _record_shapes(b, steps, n, m, p)
+        f8, b1 = np.dtype(np.float64), np.dtype(np.bool_)
+        arrays = [(out[k][rows], *shapes[k]) for k in _KERNEL_RECORDS]
+        arrays += [(draws.w[dr], (b, steps, n), f8), (x0, (n,), f8), (xhat0, (n,), f8),
+                   (draws.s_ok[dr], (b, steps), b1), (draws.a_ok[dr], (b, steps), b1)]  # fmt: skip
         if self.ny:
-            arrays.append((draws.v[dr], (b, steps, p)))
-        if not all(a.shape == shape and a.flags.c_contiguous and a.dtype == np.float64
-                   for a, shape in arrays):  # fmt: skip
-            raise ValueError("the compiled loop needs C-contiguous float64 records and draws "
-                             "of the runner's dimensions")
+            arrays.append((draws.v[dr], (b, steps, p), f8))
+        if not all(a.shape == shape and a.flags.c_contiguous and a.dtype == dtype
+                   for a, shape, dtype in arrays):  # fmt: skip
+            raise ValueError("the compiled loop needs C-contiguous float64 and bool records "
+                             "and draws of the runner's dimensions")
         src = np.empty((b, steps), dtype=np.int8)
         status = np.empty((b, steps), dtype=np.int64)
         code = self._kernel.run_block(
@@ -267,21 +275,16 @@ def build(runner: Any) -> CompiledLoop | None:
     if qp.solve_affine_into != qp._solve_affine_direct_into or not _fits(runner, ctrl):
         return None
     parts = _numba()
-    if parts is None or not _codes_current(parts[0]):
+    if parts is None:
         return None
     loop = CompiledLoop(runner, parts)
     return loop if _products_agree(loop) else None
 
 
-def _codes_current(kernel: Any) -> bool:
-    """Whether the (maybe cached) kernel was compiled with today's codes (see
-    ``_compiled_kernel.codes``): :data:`THETA_CODE` and ``Source``'s order."""
-    from lossympc.network.buffer import Source
-    from lossympc.sim.linear import _SOURCE_CODE
-
-    order = (Source.NEW, Source.BUFFER, Source.TERMINAL, Source.ZERO, Source.NONE)
-    source = tuple(_SOURCE_CODE[s] for s in order)
-    return tuple(kernel.codes()) == (THETA_CODE, kernel.NONFINITE, *source)
+#: the records the kernel writes by pointer (``run_many``'s names; shapes from
+#: :func:`lossympc.sim.linear._record_shapes`)
+_KERNEL_RECORDS = ("x", "x_final", "xhat", "xhat_final", "xbar", "u", "y", "feasible",
+                   "solve_time", "step_time")  # fmt: skip
 
 
 def _result_offset() -> int:
@@ -293,10 +296,11 @@ def _result_offset() -> int:
 
 def _fits(runner: Any, ctrl: Any) -> bool:
     """The runner's plant, sensor and start have the controller's dimensions. The runner
-    checks them when it is built (``EpisodeRunner``); checked again here because the
-    kernel addresses arrays by pointer (a start replaced by one of another length)."""
+    checks them when it is built (``EpisodeRunner``; they are fixed there); checked again
+    here against lane 0's controller, which may have been replaced since, because the
+    kernel addresses arrays by pointer."""
     n, m = ctrl.n, ctrl.m
-    A, B, Cm = runner._plant
+    A, B, Cm = runner.A, runner.B, runner.C
     ok = A.shape == (n, n) and B.shape == (n, m)
     ok = ok and np.shape(runner.x0) == (n,) and np.shape(runner.xhat0) == (n,)
     if ctrl.output_feedback:

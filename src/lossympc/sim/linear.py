@@ -288,6 +288,30 @@ def _given_records(
     return got
 
 
+class _Fixed:
+    """A runner attribute fixed when it is built: a read-only array (a copy: the scenario's
+    own array is left writeable), which cannot be replaced either. Both loops copy these
+    (the Python loop's maps, the compiled loop), so a replaced or edited one would be used
+    by neither, or by one of them only."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name, self.slot = name, "_fixed_" + name
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        return self if obj is None else getattr(obj, self.slot)
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        if hasattr(obj, self.slot):
+            raise AttributeError(
+                f"EpisodeRunner.{self.name} is fixed when the runner is built (both loops "
+                f"copied it); build another EpisodeRunner from a scenario with the new "
+                f"{self.name}"
+            )
+        a = np.array(value, dtype=float)  # a copy, whatever was given
+        a.flags.writeable = False
+        setattr(obj, self.slot, a)
+
+
 class EpisodeRunner:
     """Everything one closed loop needs, built once; :meth:`run` simulates one episode.
 
@@ -307,8 +331,16 @@ class EpisodeRunner:
     dimension (states, inputs, the observer's outputs, ``x0``, ``e0``, ``W``, ``V``).
     ``sensor``, ``actuator`` and the samplers may be replaced between calls (both loops
     use the new ones), not changed in place; the plant and sensor matrices ``A``, ``B``,
-    ``C`` are fixed when the runner is built (build another runner to change them).
+    ``C`` and the start ``x0``, ``e0``, ``xhat0`` are fixed when the runner is built
+    (read-only arrays that cannot be replaced either: build another runner to change them).
     """
+
+    A = _Fixed()
+    B = _Fixed()
+    C = _Fixed()
+    x0 = _Fixed()
+    e0 = _Fixed()
+    xhat0 = _Fixed()
 
     def __init__(
         self,
@@ -337,8 +369,8 @@ class EpisodeRunner:
         self._streams = EpisodeStreams(len(STREAMS))
         self.sensor: Channel = channel_from_spec(scenario.sensor)
         self.actuator: Channel = channel_from_spec(scenario.actuator)
-        self.A = np.asarray(scenario.A, float)
-        self.B = np.asarray(scenario.B, float)
+        self.A = scenario.A
+        self.B = scenario.B
         self.n, self.m = self.B.shape
         self.output_feedback = controller.output_feedback
         noise = getattr(scenario, "noise", "box")
@@ -348,7 +380,7 @@ class EpisodeRunner:
                     f"scheme '{controller.scheme}' is output feedback: the scenario needs "
                     "system.C and sets.V"
                 )
-            self.C = np.asarray(scenario.C, float)
+            self.C = scenario.C
             self.v_sampler: SetSampler | None = SetSampler.from_polytope(
                 scenario.V, scenario.disturbance, "sets.V", noise
             )
@@ -359,17 +391,15 @@ class EpisodeRunner:
         self.w_sampler = SetSampler.from_polytope(
             scenario.W, scenario.disturbance, "sets.W", noise
         )
-        self.x0 = np.asarray(scenario.x0, float)
+        self.x0 = scenario.x0
         e0 = getattr(scenario, "e0", None)
-        self.e0 = np.zeros(self.n) if e0 is None else np.asarray(e0, float)
+        self.e0 = np.zeros(self.n) if e0 is None else e0
         _check_dimensions(self, controller)
         self.xhat0 = self.x0 - self.e0
         self.steps = int(scenario.steps)
         #: ``x+ = A x + B u + w`` and ``y = C x + v`` as every loop evaluates them
         self.plant_map = AffineMap(self.A, self.B)
         self.sensor_map = AffineMap(self.C)
-        #: the matrices both loops use (the maps above copy them; so does the compiled loop)
-        self._plant = (self.A, self.B, self.C)
         self._scratches: dict[tuple[int, int], _Scratch] = {}
         self._draw_scratch: dict[tuple[int, int], _Draws] = {}
         # engine choice -> ((loop, draws), the inputs they were built from)
@@ -438,8 +468,7 @@ class EpisodeRunner:
         sources: list[np.ndarray] = []
         statuses: list[np.ndarray] = []
         # episodes drawn together: a multiple of the lanes, at most _MAX_DRAW_VALUES values
-        group = _DRAW_GROUP if loop is None else _COMPILED_GROUP
-        group = min(group, _MAX_DRAW_VALUES // max(steps * (n + p + 2), 1))
+        group = _draw_group(steps, n, p, compiled=loop is not None)
         G = L * max(-(-group // L), 1)
         for g0 in range(0, E, G):
             g = min(G, E - g0)
@@ -471,6 +500,17 @@ class EpisodeRunner:
         else:
             records["episode"] = np.array(eps, dtype=np.int64)
         return records
+
+    def record_layout(
+        self, steps: int | None = None
+    ) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
+        """The numeric and boolean records of :meth:`run_many` (and ``episode``), those its
+        ``out`` may hold, for episodes of ``steps`` steps (default :attr:`steps`):
+        ``{name: (dtype, shape after the episode axis)}`` (``x``: ``(steps, n)``); the
+        strings (``u_source``, ``status``) are not among them."""
+        steps = self.steps if steps is None else _nonneg_int(steps, "steps")
+        shapes = _record_shapes(1, steps, self.n, self.m, self.p)
+        return {k: (np.dtype(dtype), shape[1:]) for k, (shape, dtype) in shapes.items()}
 
     @property
     def lanes(self) -> int:
@@ -530,8 +570,8 @@ class EpisodeRunner:
     def _compiled_inputs(self) -> tuple[Any, ...]:
         """What the compiled parts copied when built and the Python loop reads at each call:
         one replaced since (a channel, a sampler, lane 0's controller or buffer) rebuilds
-        them. (The plant and sensor matrices are fixed when the runner is built, for both
-        loops: :attr:`_plant`; the start is read at each call by both.)"""
+        them. (The plant and sensor matrices and the start are fixed when the runner is
+        built: :class:`_Fixed`.)"""
         lane = self._lanes[0]
         return (self.sensor, self.actuator, self.w_sampler, self.v_sampler, lane.ctrl,
                 lane.buffer)  # fmt: skip
@@ -669,6 +709,17 @@ _DRAW_GROUP = 64
 #: Episodes drawn and run per call of the compiled loop (its Python work per call, ~40 us,
 #: is shared by them; the results do not depend on it).
 _COMPILED_GROUP = 256
+
+
+def _draw_group(steps: int, n: int, p: int, compiled: bool) -> int:
+    """Episodes whose draws :meth:`EpisodeRunner.run_many` makes at once (before rounding
+    up to a multiple of the lanes): :data:`_COMPILED_GROUP` for the compiled loop, else
+    :data:`_DRAW_GROUP`, capped so that a group holds at most :data:`_MAX_DRAW_VALUES`
+    values (``steps`` x (``n`` + ``p`` + 2) per episode)."""
+    group = _COMPILED_GROUP if compiled else _DRAW_GROUP
+    return min(group, _MAX_DRAW_VALUES // max(steps * (n + p + 2), 1))
+
+
 #: Default most episodes in lock-step: the per-step array operations (about 10 us) are
 #: shared by the lanes, but each lane is one more controller in the caches (thesis-ch2,
 #: 2 MB L2: median step 8.2 us with 16 lanes, 9.5 us with 32, 11.6 us with 64).
