@@ -344,9 +344,9 @@ def test_forked_children_send_numbers_through_shared_memory(problem, design, ref
     replies = []
     collect = campaign._LocalPool.collect
 
-    def spying(self, start, stop, reply):
+    def spying(self, j, start, stop, reply, full):
         replies.append((sorted(reply[0]), reply[2] is not None))
-        return collect(self, start, stop, reply)
+        return collect(self, j, start, stop, reply, full)
 
     monkeypatch.setattr(campaign._LocalPool, "collect", spying)
     res = run_campaign(problem, design, None, 10, 4, chunk=2, workers=2, checkpoint=False)

@@ -17,7 +17,7 @@ from campaign_checks import coupled_problem
 
 from lossympc.control.design import design_from_scenario
 from lossympc.sim import campaign
-from lossympc.sim.shared_results import SharedResults, layout_of, result_arrays, same_rows
+from lossympc.sim.shared_results import SharedResults, result_arrays, same_rows
 
 FORK = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs fork")
 
@@ -40,13 +40,50 @@ def _chunk(start, stop, rng):
             "episode": np.arange(start, stop)}  # fmt: skip
 
 
-def test_layout_leaves_out_strings_and_keeps_trailing_shapes(runner):
-    arrays = runner.runner.run_many(0, [0, 1])
-    got = layout_of(arrays)
+@pytest.mark.parametrize("engine", ["auto", "python"])
+def test_the_record_layout_is_what_run_many_returns(runner, engine, monkeypatch):
+    """``record_layout`` names every numeric and boolean array a run gives, with its dtype
+    and trailing shape, in both loops, and no string; another ``steps`` changes the step
+    axis. A record added to one loop and not to the list the shared memory is built from
+    would go over the pipe unseen: this fails instead."""
+    from lossympc.sim.linear import EpisodeRunner
+
+    monkeypatch.setenv("LOSSYMPC_ENGINE", engine)
+    fresh = EpisodeRunner(runner.scenario, runner.design)
+    arrays = fresh.run_many(0, [0, 1])
+    assert fresh.engine == ("compiled" if engine == "auto" else "python")
+    got = fresh.record_layout()
+    numeric = {k: (v.dtype, v.shape[1:]) for k, v in arrays.items() if v.dtype.kind in "biuf"}
+    assert got == numeric
     assert "u_source" not in got and "status" not in got
     assert got["x"] == (np.dtype(float), (runner.scenario.steps, 4))
-    assert got["episode"] == (np.dtype(np.int64), ())
-    assert got["feasible"][0] == np.dtype(bool)
+    assert fresh.record_layout(3)["x"] == (np.dtype(float), (3, 4))
+    assert {k: (v.dtype, v.shape[1:]) for k, v in fresh.run_many(0, [0], 3).items()
+            if v.dtype.kind in "biuf"} == fresh.record_layout(3)  # fmt: skip
+
+
+@pytest.mark.parametrize("episodes", [0, 1, 7])
+def test_one_allocator_for_both_memories(episodes):
+    """``result_arrays`` in this process's memory and in a shared mapping: the same names,
+    shapes and dtypes, ``episode`` at -1; in the mapping each array starts on a cache line
+    inside ``nbytes`` and no two overlap (each filled in turn keeps its own bytes). Odd
+    sizes (a 3-byte bool row, a 1-episode run) are where a wrong padding would show."""
+    layout = {**_layout(), "flag": (np.dtype(bool), ()), "y": (np.dtype(np.float32), (5,))}
+    own = result_arrays(layout, episodes)
+    shared = SharedResults(layout, episodes)
+    for arrays in (own, shared.arrays):
+        assert list(arrays) == list(layout)
+        for k, (dtype, shape) in layout.items():
+            assert arrays[k].dtype == dtype and arrays[k].shape == (episodes, *shape), k
+        assert (arrays["episode"] == -1).all()
+    base = np.frombuffer(shared._map, np.uint8).ctypes.data
+    for k, a in shared.arrays.items():
+        at = a.ctypes.data - base
+        assert at % 64 == 0 and at + a.nbytes <= shared.nbytes, k
+    for i, a in enumerate(shared.arrays.values()):
+        a.view(np.uint8)[...] = i + 1
+    for i, a in enumerate(shared.arrays.values()):
+        assert (a.view(np.uint8) == i + 1).all()
 
 
 def test_put_keeps_the_arrays_written_in_place_and_sends_the_rest_in_order():
@@ -113,7 +150,7 @@ def test_a_pool_chunk_sends_only_strings_and_summary(runner, monkeypatch):
     assert set(sent) == {"u_source", "status"}
     pool = campaign._LocalPool.__new__(campaign._LocalPool)
     pool.shared = shared
-    arrays, summary2 = pool.collect(3, 7, (sent, summary, order))
+    arrays, summary2 = pool.collect(1, 3, 7, (sent, summary, order), shared.arrays)
     want, want_summary = runner(5, 3, 7)
     assert list(arrays) == list(want)
     for k, v in want.items():
@@ -145,25 +182,57 @@ def test_a_chunk_run_into_the_whole_result_writes_its_rows_only(runner):
     assert summary["episode"].tolist() == want_summary["episode"].tolist() == [3, 4, 5, 6]
 
 
-def test_the_merge_copies_only_the_parts_that_are_not_their_rows():
-    """``campaign._stacked``: parts that are ``full``'s rows stay, others are copied in (the
-    result is ``full`` itself), and parts that do not fit (rows, dtype) are stacked anew
-    (the merge's checks then see what the chunks hold); ``same_rows`` tells a part that is
-    those rows from a copy, other rows, other columns or another dtype of them."""
+def test_a_chunk_that_arrives_as_its_own_arrays_is_placed_in_its_rows():
+    """``campaign._placed`` (a chunk read back by ``--resume`` or sent by a spawned child):
+    its numeric arrays are copied into their rows of the campaign's arrays and replaced by
+    those rows, other rows and the strings are left alone; one missing or of another dtype
+    or shape is a CampaignError naming the chunk and the array; without the campaign's
+    arrays (a cluster) the chunk is kept as it came."""
+    full = result_arrays({"x": (np.dtype(float), (2,)), "episode": (np.dtype(np.int64), ())}, 5)
+    assert (full["episode"] == -1).all()  # rows nobody wrote fail the merge's episode check
+    chunk = {"x": np.array([[3.0, 3], [4, 4]]), "status": np.array(["a", "b"]),
+             "episode": np.array([2, 3])}  # fmt: skip
+    got = campaign._placed(full, 2, 4, chunk, "chunk 1")
+    for k in full:
+        assert np.shares_memory(got[k], full[k]) and got[k].shape[0] == 2, k
+        np.testing.assert_array_equal(full[k][2:4], chunk[k])
+    assert got["status"] is chunk["status"]
+    assert (full["episode"][[0, 1, 4]] == -1).all()
+    bad = [({**chunk, "x": chunk["x"].astype(np.float32)}, r"'x' is float32 \(2, 2\), not float64"),
+           ({**chunk, "x": chunk["x"][:, :1]}, r"'x' is float64 \(2, 1\), not float64 \(2, 2\)"),
+           ({k: v for k, v in chunk.items() if k != "episode"}, "'episode' is none")]  # fmt: skip
+    for arrays, match in bad:
+        with pytest.raises(campaign.CampaignError, match=f"chunk 1: its {match}"):
+            campaign._placed(full, 2, 4, arrays, "chunk 1")
+    kept = campaign._placed({}, 2, 4, chunk, "chunk 1")
+    assert all(kept[k] is chunk[k] for k in chunk)
+
+
+def test_the_merge_takes_the_campaign_arrays_as_they_are(runner):
+    """``campaign._merge`` with the campaign's arrays: the numeric records of the dataset
+    are built from them with no write (they are read-only here), the strings stacked from
+    the parts; a row nobody wrote (episode -1) fails the merge's check."""
+    runner.warm_up(5)
+    full = result_arrays(runner.layout, 6)
+    parts = [runner(5, a, b, full) for a, b in ((0, 4), (4, 6))]
+    for v in full.values():
+        v.flags.writeable = False
+    ds, summary = campaign._merge(parts, 6, runner.scenario, runner.design, 5, full)
+    want, _ = runner(5, 0, 6)
+    for k in ("x", "u", "xhat"):
+        np.testing.assert_array_equal(ds[k].values, want[k], err_msg=k)
+    assert ds["u_source"].values.tolist() == want["u_source"].tolist()
+    assert summary["episode"].tolist() == list(range(6))
+    holes = result_arrays(runner.layout, 6)
+    parts = [runner(5, 0, 4, holes)]  # episodes 4 and 5 never ran
+    with pytest.raises(campaign.CampaignError, match="merged results hold 6 episodes"):
+        campaign._merge(parts, 6, runner.scenario, runner.design, 5, holes)
+
+
+def test_same_rows_tells_the_rows_from_a_copy_or_other_rows():
+    """``same_rows`` (what :meth:`SharedResults.put` keeps): the same memory only, not a
+    copy, other rows, other columns or another dtype of them."""
     full = result_arrays({"x": (np.dtype(float), (2,))}, 5)["x"]
-    full[:2] = [[1, 1], [2, 2]]
-    other = np.array([[3.0, 3], [4, 4], [5, 5]])
-    got = campaign._stacked([full[:2], other], full)
-    assert got is full
-    np.testing.assert_array_equal(full, [[1, 1], [2, 2], [3, 3], [4, 4], [5, 5]])
-    for pieces in ([full[:2], other[:2]], [full[:2], other.astype(np.float32)]):
-        got = campaign._stacked(pieces, full)
-        assert got is not full
-        assert not np.shares_memory(got, full)
     assert same_rows(full[1:3], full[1:3]) and not same_rows(full[1:3], full[1:3].copy())
     assert not same_rows(full[1:3], full[2:4]) and not same_rows(full[:, :1], full[:, 1:])
     assert not same_rows(full[1:3], full[1:3].view(np.int64))
-    full.flags.writeable = False  # parts that are its rows are not written again
-    assert campaign._stacked([full[:2], full[2:]], full) is full
-    episodes = result_arrays({"episode": (np.dtype(np.int64), ())}, 3)["episode"]
-    assert (episodes == -1).all()  # rows nobody wrote fail the merge's episode check

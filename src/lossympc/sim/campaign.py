@@ -458,13 +458,12 @@ class _ChunkRunner:
         loading it: Numba and the compiled loop (~0.45 s, :mod:`lossympc.sim.compiled_loop`),
         pandas, and the summary's per-design cache (the outer bound of E + S: its LPs take
         ~1.5 s in 4-D). Keeps the numeric arrays' :attr:`layout`
-        (:func:`~lossympc.sim.shared_results.layout_of`)."""
+        (:meth:`~lossympc.sim.linear.EpisodeRunner.record_layout`)."""
         from lossympc.sim.results import summary_from_arrays
-        from lossympc.sim.shared_results import layout_of
 
         arrays = self.runner.run_many(seed, [0])
         summary_from_arrays(arrays, self.scenario, self.design, seed)
-        self.layout = layout_of(arrays)
+        self.layout = self.runner.record_layout()
 
 
 @functools.lru_cache(maxsize=16)
@@ -671,15 +670,20 @@ class _LocalPool:
         """Submit :func:`_pool_chunk` ``(*args)``; its future."""
         return self._executor.submit(_pool_chunk, *args)
 
-    def collect(self, start: int, stop: int, reply: tuple[Any, Any, Any]) -> tuple[dict, Any]:
-        """The chunk result ``(arrays, summary)`` of episodes ``start .. stop-1`` from the
-        reply of :func:`_pool_chunk`: the arrays sent (strings back as unicode) and, when
-        the child used the shared memory, the chunk's rows of it."""
+    def collect(
+        self, j: int, start: int, stop: int, reply: tuple[Any, Any, Any],
+        full: Mapping[str, np.ndarray],
+    ) -> tuple[dict, Any]:  # fmt: skip
+        """The result ``(arrays, summary)`` of chunk ``j``, episodes ``start .. stop-1``,
+        from the reply of :func:`_pool_chunk`: the arrays sent (strings back as unicode)
+        and, when the child used the shared memory (``full`` is its arrays), the chunk's
+        rows of it; a spawned child's numeric arrays are copied into their rows of
+        ``full`` (:func:`_placed`), as the merge wants them."""
         sent, summary, order = reply
         arrays = _strings_as_text(sent)
         if order is not None:
-            arrays = self.shared.take(start, stop, arrays, order)
-        return arrays, summary
+            return self.shared.take(start, stop, arrays, order), summary
+        return _placed(full, start, stop, arrays, f"chunk {j} from a worker"), summary
 
     def close(self, error: bool = False) -> None:
         """Stop the pool and reap its children. After an ``error`` (Ctrl-C, a failed chunk)
@@ -732,13 +736,15 @@ def _run_on_pool(
     chunk_dir: Path | None,
     campaign_id: str,
     run_here: Callable[[int, int, int], None],
+    full: Mapping[str, np.ndarray],
 ) -> None:
     """Run the chunks ``todo`` on ``pool``'s children and in this process: each child has
     one chunk at a time (the next one is submitted as its result arrives, from the pool's
     thread), and this process takes the next chunk not yet submitted whenever it is free
     (``run_here(j, start, stop)``: runs, stores and records it). A child's result (arrays,
     summary rows; the child stored them in ``chunk_dir`` first, if given) goes to
-    ``done[j]``, then ``tick``, in this thread. A child that dies is a
+    ``done[j]`` (its numeric arrays in their rows of ``full``, the campaign's arrays), then
+    ``tick``, in this thread. A child that dies is a
     :class:`CampaignError` (the chunks stored so far stay: ``--resume`` continues).
 
     Why this process works too: with W workers on W cores, W-1 children and this process
@@ -784,7 +790,7 @@ def _run_on_pool(
             reply = fut.result()  # a child's error, raised here; its chunk stays in futures
             with lock:
                 j, start, stop = futures.pop(fut)
-            done[j] = pool.collect(start, stop, reply)
+            done[j] = pool.collect(j, start, stop, reply, full)
             tick(j, start, stop)
 
     try:
@@ -1181,15 +1187,16 @@ def _merge(
 ) -> tuple[Any, Any]:
     """The ``episodes.nc`` dataset (built by ``dataset_from_arrays``, exactly as a sequential
     run builds it) and the summary, after checking they hold episodes 0..N-1 once each.
-    ``full``: the campaign's arrays that chunks wrote their rows into (see
-    :class:`_ChunkRunner`); the parts that are not those rows (chunks read from disk, sent
-    by a spawned child) are copied in, and an array whose parts do not fit it is stacked
-    as without ``full``."""
+    ``full``: the campaign's numeric arrays, every part's rows already in them (written
+    there by the episode loop, or copied in by :func:`_placed` when the part arrived as
+    arrays of its own); the other arrays (strings), and all without ``full``, are stacked."""
     import pandas as pd
 
     from lossympc.sim.results import dataset_from_arrays
 
-    arrays = {k: _stacked([p[0][k] for p in parts], (full or {}).get(k)) for k in parts[0][0]}
+    full = full or {}
+    arrays = {k: full[k] if k in full else np.concatenate([p[0][k] for p in parts])
+              for k in parts[0][0]}  # fmt: skip
     summary = pd.concat([p[1] for p in parts], ignore_index=True)
     expected = np.arange(episodes)
     for got in (arrays["episode"], summary["episode"].to_numpy()):
@@ -1203,24 +1210,28 @@ def _merge(
     return dataset_from_arrays(arrays, scenario, design, seed), summary
 
 
-def _stacked(pieces: Sequence[np.ndarray], full: np.ndarray | None) -> np.ndarray:
-    """``pieces`` one after another: ``full`` with the pieces that are not its rows already
-    copied into them, when they all fit it (dtype, trailing shape, rows), else stacked."""
-    from lossympc.sim.shared_results import same_rows
-
-    fits = full is not None and sum(len(a) for a in pieces) == len(full) and all(
-        a.dtype == full.dtype and a.shape[1:] == full.shape[1:] for a in pieces
-    )
-    if not fits:
-        return np.concatenate(pieces)
-    assert full is not None
-    at = 0
-    for a in pieces:
-        rows = full[at : at + len(a)]
-        if not same_rows(a, rows):
-            rows[...] = a
-        at += len(a)
-    return full
+def _placed(
+    full: Mapping[str, np.ndarray], start: int, stop: int, arrays: Mapping[str, np.ndarray],
+    what: str,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """A chunk that arrived as arrays of its own (read back by ``--resume``, sent by a
+    spawned child) joins those written in place: its numeric arrays copied into rows
+    ``start .. stop-1`` of ``full`` (the campaign's arrays; none: kept as they are) and
+    replaced by those rows. An array missing or of another dtype or shape is a
+    :class:`CampaignError` naming ``what`` (the chunk)."""
+    got = dict(arrays)
+    for k, whole in full.items():
+        rows, a = whole[start:stop], arrays.get(k)
+        if a is None or a.dtype != rows.dtype or a.shape != rows.shape:
+            have = "none" if a is None else f"{a.dtype} {a.shape}"
+            raise CampaignError(
+                f"{what}: its {k!r} is {have}, not {rows.dtype} {rows.shape} as this "
+                "campaign records it (stored by another version of lossympc?); use another "
+                "--out"
+            )
+        rows[...] = a
+        got[k] = rows
+    return got
 
 
 def _check_manifest(
@@ -1594,7 +1605,7 @@ def _run_campaign(
                     store(j, start, stop, run_chunk(seed, start, stop, full))
 
                 _run_on_pool(pool, seed, todo, done, tick, chunk_dir if checkpoint else None,
-                             campaign_id, run_here)  # fmt: skip
+                             campaign_id, run_here, full)  # fmt: skip
                 pool.close()  # the children exit (and are reaped) before the merge
             elif dask_client is None:
                 for j, start, stop in todo:  # (run_chunk is built when todo is not empty)
@@ -1674,10 +1685,15 @@ def _finish(
     scenario = problem.scenario
     # chunks of an earlier run (value None) are read from disk and verified again; the
     # chunks computed now are in memory
-    parts = [
-        done[j] if done[j] is not None else _load_chunk(chunk_dir, j, a, b, campaign_id)  # type: ignore[arg-type]
-        for j, a, b in ranges
-    ]
+    def part(j: int, a: int, b: int) -> tuple[Any, Any]:
+        got = done[j]
+        if got is not None:  # computed now: in place in full already, or full is empty
+            return got
+        assert chunk_dir is not None
+        arrays, summary = _load_chunk(chunk_dir, j, a, b, campaign_id)
+        return _placed(full or {}, a, b, arrays, str(_chunk_path(chunk_dir, j, ".npz"))), summary
+
+    parts = [part(j, a, b) for j, a, b in ranges]
     ds, summary = _merge(parts, episodes, scenario, design, seed, full)
     ds.attrs.update(
         run_seconds=seconds,

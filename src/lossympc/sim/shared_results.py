@@ -14,8 +14,9 @@ cost each child ~8 ms per 1000 thesis-ch2 episodes (pickled, written through the
 Safety. Chunks are disjoint row ranges, so no two processes write the same bytes; this
 process reads a chunk's rows only after the child's reply for that chunk arrived (the reply
 is sent after the rows are written), and the pool's children have exited before the merge
-copies chunks read back by ``--resume`` into the region. The layout is taken from a full
-episode of the same runner, so every numeric array fits it (one that did not would be
+copies chunks read back by ``--resume`` into the region. The layout is the runner's own
+(``EpisodeRunner.record_layout``: the shapes ``run_many`` allocates), so every numeric
+array fits it (one that did not would be
 refused by ``run_many``'s ``out`` check; :meth:`SharedResults.put` sends any array that
 is not its shared rows over the pipe). The ``episode`` column starts at -1, so rows that nobody
 wrote fail the merge's check that episodes ``0 .. N-1`` are all there.
@@ -33,32 +34,48 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SharedResults", "layout_of", "result_arrays", "same_rows"]
+__all__ = ["SharedResults", "nbytes_of", "result_arrays", "same_rows"]
 
 _ALIGN = 64  # bytes: each array starts on a cache line
 
 
-def layout_of(arrays: Mapping[str, np.ndarray]) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
-    """The numeric and boolean arrays of a chunk result (``run_many``'s dict: leading axis
-    the episodes): ``{name: (dtype, shape after the episode axis)}``; strings and objects
-    are left out (their width can differ from chunk to chunk)."""
-    return {
-        k: (v.dtype, tuple(v.shape[1:]))
-        for k, v in arrays.items()
-        if v.dtype.kind in "biuf" and v.ndim >= 1
-    }
-
-
 def result_arrays(
-    layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int
-) -> dict[str, np.ndarray]:
-    """Arrays ``{name: (episodes, *shape)}`` of ``layout`` in this process's own memory (a
-    campaign run in one process writes its chunks' rows into them); ``episode`` starts at
-    -1, as in :class:`SharedResults`."""
-    arrays = {k: np.empty((episodes, *shape), dtype) for k, (dtype, shape) in layout.items()}
+    layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int,
+    buffer: Any = None,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """Arrays ``{name: (episodes, *shape)}`` of ``layout``, each starting on a cache line of
+    ``buffer`` (writable, at least :func:`nbytes_of` bytes: a :class:`SharedResults`
+    mapping), or in this process's own memory (a campaign run in one process writes its
+    chunks' rows into them). ``episode`` starts at -1: rows that nobody wrote fail the
+    merge's check that episodes ``0 .. N-1`` are all there."""
+    if buffer is None:
+        arrays = {k: np.empty((episodes, *shape), dtype) for k, (dtype, shape) in layout.items()}
+    else:
+        arrays = {
+            k: np.frombuffer(buffer, dtype=dtype, count=count, offset=offset)
+            .reshape((episodes, *layout[k][1]))
+            for k, (dtype, offset, count) in _places(layout, episodes)[0].items()
+        }
     if "episode" in arrays:
         arrays["episode"][:] = -1
     return arrays
+
+
+def nbytes_of(layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int) -> int:
+    """Bytes :func:`result_arrays` needs in a buffer (each array padded to a cache line)."""
+    return _places(layout, episodes)[1]
+
+
+def _places(
+    layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int
+) -> tuple[dict[str, tuple[np.dtype, int, int]], int]:
+    """``({name: (dtype, byte offset, values)}, total bytes)`` of ``layout`` in one buffer."""
+    places, total = {}, 0
+    for k, (dtype, shape) in layout.items():
+        count = episodes * int(np.prod(shape, dtype=np.int64))
+        places[k] = (np.dtype(dtype), total, count)
+        total += -(-count * np.dtype(dtype).itemsize // _ALIGN) * _ALIGN
+    return places, total
 
 
 def same_rows(a: np.ndarray, b: np.ndarray) -> bool:
@@ -78,20 +95,9 @@ class SharedResults:
     def __init__(
         self, layout: Mapping[str, tuple[np.dtype, tuple[int, ...]]], episodes: int
     ) -> None:
-        places, total = {}, 0  # name: (offset, values)
-        for k, (dtype, shape) in layout.items():
-            count = episodes * int(np.prod(shape, dtype=np.int64))
-            places[k] = (total, count)
-            total += -(-count * np.dtype(dtype).itemsize // _ALIGN) * _ALIGN
-        self.nbytes = total
-        self._map = mmap.mmap(-1, max(total, 1))  # Unix default: MAP_SHARED | MAP_ANONYMOUS
-        self.arrays: dict[str, np.ndarray] = {
-            k: np.frombuffer(self._map, dtype=dtype, count=places[k][1], offset=places[k][0])
-            .reshape((episodes, *shape))
-            for k, (dtype, shape) in layout.items()
-        }
-        if "episode" in self.arrays:
-            self.arrays["episode"][:] = -1
+        self.nbytes = nbytes_of(layout, episodes)
+        self._map = mmap.mmap(-1, max(self.nbytes, 1))  # Unix default: MAP_SHARED | MAP_ANONYMOUS
+        self.arrays: dict[str, np.ndarray] = result_arrays(layout, episodes, self._map)
 
     def put(
         self, start: int, stop: int, arrays: Mapping[str, np.ndarray]
