@@ -5,8 +5,9 @@ Per case: ``--episodes`` episodes, each path in the groups a campaign uses (the 
 draws 64 episodes at a time, the compiled fill 256, both capped as ``run_many`` caps them);
 each repeat times the Python states (``EpisodeStreams.prepare``) and draws, and the state
 words (``pcg64_state_words``) and the compiled fill, the two paths in alternating order.
-Before timing, every group of both paths is compared bit for bit (the benchmark stops if
-one differs). Reported per simulated step (episodes x steps). The compiled kernel is
+Before timing, the compiled fill is compared bit for bit with the Python draws in the
+groups it is timed in (``tests/draws_checks.py``, the tests' own check; the benchmark stops
+if one differs). Reported per simulated step (episodes x steps). The compiled kernel is
 compiled (or loaded from Numba's cache) before timing.
 
 Usage::
@@ -27,16 +28,11 @@ import numpy as np
 
 from lossympc.sim.campaign import load_problem
 from lossympc.sim.compiled_draws import build
-from lossympc.sim.linear import (
-    _COMPILED_GROUP,
-    _DRAW_GROUP,
-    _MAX_DRAW_VALUES,
-    EpisodeRunner,
-    _Draws,
-)
+from lossympc.sim.linear import EpisodeRunner, _draw_group, _Draws
 from lossympc.sim.streams import pcg64_state_words
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from draws_checks import same_as_python  # noqa: E402
 from shared_scenarios import GAINS  # noqa: E402
 
 
@@ -51,34 +47,16 @@ def cases() -> dict[str, EpisodeRunner]:
     }
 
 
-def _groups(runner: EpisodeRunner, group: int) -> int:
-    """Episodes per group, capped as ``EpisodeRunner.run_many`` caps them."""
-    return min(group, _MAX_DRAW_VALUES // max(runner.steps * (runner.n + runner.p + 2), 1))
-
-
-def _check_same(runner: EpisodeRunner, compiled, eps: list[int], steps: int) -> None:  # noqa: ANN001
-    """Every group of the Python draws equals the compiled fill, bit for bit."""
-    runner._streams.prepare(0, eps)
-    states = pcg64_state_words(0, eps)
-    group = _groups(runner, _DRAW_GROUP)
-    out = _Draws(group, steps, runner.n, runner.p)
-    for g0 in range(0, len(eps), group):
-        g = min(group, len(eps) - g0)
-        want = runner._draws(g0, g, steps)
-        compiled.fill(states, g0, g, steps, out)
-        for name in ("s_ok", "a_ok", "w", "v")[: 4 if runner.v_sampler is not None else 3]:
-            a, b = getattr(want, name)[:g], getattr(out, name)[:g]
-            if not np.array_equal(a.view(np.uint8), b.view(np.uint8)):
-                raise AssertionError(f"draws {name} differ in the group at {g0}")
-
-
 def bench(runner: EpisodeRunner, episodes: int, repeat: int) -> dict:
     steps, eps = runner.steps, list(range(episodes))
     compiled = build(runner)
     assert compiled is not None
+    py_group = _draw_group(steps, runner.n, runner.p, compiled=False)
+    c_group = _draw_group(steps, runner.n, runner.p, compiled=True)
+    # what is timed is checked first (this also compiles or loads the kernel): the compiled
+    # fill in the groups it is timed in, against the Python draws, bit for bit
+    same_as_python(runner, 0, eps, steps, group=c_group)
     runner._cdraws = None  # runner._draws: the Python path
-    _check_same(runner, compiled, eps, steps)  # also compiles / loads the kernel
-    py_group, c_group = _groups(runner, _DRAW_GROUP), _groups(runner, _COMPILED_GROUP)
     out = _Draws(c_group, steps, runner.n, runner.p)
     times: dict[str, list[float]] = {"prepare": [], "python": [], "words": [], "compiled": []}
 
