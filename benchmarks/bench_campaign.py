@@ -125,7 +125,6 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
     engines = ("auto", "python")
     runners, got = {}, {e: ([], [], [], [], []) for e in engines}
     before = os.environ.get("LOSSYMPC_ENGINE")
-    identical = True  # else bench_loop raises
     try:
         for e in engines:
             os.environ["LOSSYMPC_ENGINE"] = e
@@ -160,7 +159,7 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
     comp = _loop_figures(*got["auto"], steps)
     py = _loop_figures(*got["python"], steps)
     res = {"episodes": episodes, "repeats": repeats, "engine": runners["auto"].engine, **comp,
-           "python_loop": py, "load_average": loads, "records_identical": identical,
+           "python_loop": py, "load_average": loads, "records_compared_bit_for_bit": repeats,
            "fraction_of_python_limit": comp["episodes_per_s"] / py["limit_per_s"],
            "fraction_of_python_total_limit":
                comp["episodes_per_s"] / py["total_limit_per_s"]}  # fmt: skip
@@ -177,7 +176,8 @@ def bench_loop(problem: Any, design: Any, episodes: int, repeats: int) -> dict[s
     print(f"compiled loop / the Python controller's limits: "
           f"{res['fraction_of_python_total_limit']:.1%} (controller-bound), "
           f"{res['fraction_of_python_limit']:.1%} (median step);"
-          f" records identical: {identical}; engine {res['engine']}; load {loads}", flush=True)
+          f" records identical in all {repeats} repeats; engine {res['engine']}; "
+          f"load {loads}", flush=True)  # fmt: skip
     return res
 
 

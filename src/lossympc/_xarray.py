@@ -18,6 +18,7 @@ Import ``xr`` from here instead of ``import xarray as xr`` in lossympc's modules
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import sys
 from typing import Any
@@ -42,7 +43,7 @@ def _lazy_dask_entry(pycompat: Any) -> Any:
 
             return dask
 
-        @property
+        @functools.cached_property
         def version(self) -> Any:  # type: ignore[override]
             try:  # (xarray's own entry gives 0.0.0 for a Dask that fails to import)
                 return pycompat.Version(self.module.__version__)
