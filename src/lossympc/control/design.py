@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 
 from ..errors import LossyMPCError
 from ..models.lti import dlqr, dual_gain, spectral_radius
@@ -149,6 +148,8 @@ def _jsonable(x: Any) -> Any:
 # ---------------------------------------------------------------- helpers
 def lyapunov_cost(A: np.ndarray, B: np.ndarray, K: np.ndarray, Q: np.ndarray, R: np.ndarray):
     """``P`` with ``Φ' P Φ - P + Q + K'RK = 0``: (2.42) with equality for gain K."""
+    import scipy.linalg as sla
+
     Phi = A + B @ K
     return sla.solve_discrete_lyapunov(Phi.T, Q + K.T @ R @ K)
 

@@ -15,7 +15,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq, least_squares
 
 from lossympc.models.lti import dlqr
 from lossympc.models.quadrotor import QuadrotorParams, linear_discrete
@@ -55,6 +54,8 @@ def fit_axis_problem(target: Sequence[float], dt: float = 0.02, q: float = 10.0,
     """The ``(b, r)`` whose :func:`axis_lqr_gain` equals ``target`` = ``(k_p, k_v)`` (least
     squares over ``log b``, ``log r`` from ``(b0, r0)``); the gain's ratio fixes ``r / b²``,
     its size ``b``."""
+    from scipy.optimize import least_squares
+
     tgt = np.asarray(target, dtype=float).reshape(2)
     fit = least_squares(lambda z: axis_lqr_gain(math.exp(z[0]), math.exp(z[1]), dt, q) - tgt,
                         [math.log(b0), math.log(r0)], xtol=1e-14, ftol=1e-14)  # fmt: skip
@@ -85,6 +86,8 @@ def tube_gain_analysis(
         :func:`fit_axis_problem` and its gain), ``z_at_KT`` (``b_z = K_T``, the ``R_z`` that
         matches the position entry) and ``z_at_R`` (``R_z = r``, the closest ``b_z``).
     """
+    from scipy.optimize import brentq, least_squares
+
     params = params or QuadrotorParams()
     quoted = [float(v) for v in quoted]
     if len(quoted) != 6:

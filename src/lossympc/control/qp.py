@@ -36,8 +36,6 @@ from typing import Any, Literal
 
 import daqp
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from lossympc.control import daqp_direct
 from lossympc.control.daqp_direct import DirectDAQP
@@ -94,7 +92,15 @@ def daqp_status(flag: int) -> str:
 NONFINITE_THETA = "theta contains NaN or inf; pass a finite parameter vector"
 _STATUS_THETA = "infeasible (theta-only constraint)"
 _STATUS_EMPTY = "infeasible (constraints inconsistent for every theta)"
-_OSQP_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+
+
+@functools.cache
+def _osqp() -> tuple[Any, int]:
+    """OSQP and its "solved" status value, imported on first use: OSQP imports
+    ``scipy.sparse`` (~0.2 s), which a run on DAQP alone never needs."""
+    import osqp
+
+    return osqp, int(osqp.SolverStatus.OSQP_SOLVED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -509,6 +515,8 @@ class ParametricQP:
         self._upd_cold = {**self._upd, "sense": self._sense0} if cu.size else self._upd
 
     def _setup_osqp(self) -> None:
+        import scipy.sparse as sp
+
         r = self._rows
         self._layout(r.Su, _clip_inf(r.cu), r.Sl, _clip_inf(r.cl))
         if r.empty:  # never reaches the solver (see solve_fast)
@@ -524,7 +532,7 @@ class ParametricQP:
             "max_iter": 20000,
             **self._options,
         }
-        self._osqp = osqp.OSQP()
+        self._osqp = _osqp()[0].OSQP()
         self._osqp.setup(
             sp.triu(sp.csc_matrix(self.H), format="csc"),
             self._f.copy(),
@@ -645,7 +653,7 @@ class ParametricQP:
             solver.warm_start(x=np.zeros(self.n_z), y=np.zeros(self._u.size))
         res = solver.solve(raise_error=False)
         info = res.info
-        ok = info.status_val == _OSQP_SOLVED
+        ok = info.status_val == _osqp()[1]
         self._cold = not ok or not self.warm_start
         if ok:
             return np.array(res.x, dtype=float), info.status, int(info.iter), float(info.obj_val)
@@ -724,8 +732,10 @@ def solve_osqp_raw(
     H: np.ndarray, f: np.ndarray, G: np.ndarray, b: np.ndarray, eps: float = 1e-6
 ) -> QPResult:
     """OSQP set up from scratch and solved once (no warm start); for benchmarks."""
+    import scipy.sparse as sp
+
     t0 = time.perf_counter()
-    solver = osqp.OSQP()
+    solver = _osqp()[0].OSQP()
     solver.setup(
         sp.triu(sp.csc_matrix(H), format="csc"),
         np.asarray(f, dtype=float),
@@ -740,7 +750,7 @@ def solve_osqp_raw(
     )
     res = solver.solve(raise_error=False)
     dt = time.perf_counter() - t0
-    ok = res.info.status_val == _OSQP_SOLVED
+    ok = res.info.status_val == _osqp()[1]
     return QPResult(
         np.array(res.x, dtype=float) if ok else np.full(H.shape[0], np.nan),
         res.info.status,

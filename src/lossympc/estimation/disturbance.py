@@ -45,8 +45,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
-from scipy.signal import place_poles
 
 from lossympc.errors import LossyMPCError
 
@@ -174,6 +172,8 @@ def kalman_gain(
     (per step; a larger ``Qd`` tracks the disturbance faster), ``Rv`` (ny, ny) positive
     definite: measurement noise.  Scalars or 1-D arrays are read as (diagonal) matrices.
     """
+    import scipy.linalg as sla
+
     n, nd, ny = model.n, model.nd, model.ny
 
     def sq(v: Any, k: int, name: str) -> np.ndarray:
@@ -198,6 +198,8 @@ def kalman_gain(
 def pole_gain(model: DisturbanceModel, poles: Any) -> np.ndarray:
     """Filter gain ``M`` placing the eigenvalues of ``Aa (I - M Ca)`` (the predicted error's
     matrix ``A1 = Aa + L Ca``, ``L = -Aa M``) at ``poles`` (n+nd values inside the unit disc)."""
+    from scipy.signal import place_poles
+
     p = np.asarray(poles, dtype=complex).reshape(-1)
     na = model.n + model.nd
     if p.size != na or np.any(np.abs(p) >= 1):

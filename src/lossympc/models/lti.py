@@ -8,11 +8,12 @@ observer gain enters as ``A1 = A + L C`` (2.7a).
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 
 
 def c2d_zoh(Ac: np.ndarray, Bc: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretization of ``dx/dt = Ac x + Bc u`` with period ``dt``."""
+    import scipy.linalg as sla
+
     Ac = np.atleast_2d(np.asarray(Ac, dtype=float))
     Bc = np.asarray(Bc, dtype=float).reshape(Ac.shape[0], -1)
     n, m = Bc.shape
@@ -25,6 +26,8 @@ def c2d_zoh(Ac: np.ndarray, Bc: np.ndarray, dt: float) -> tuple[np.ndarray, np.n
 
 def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Stabilizing solution P of the discrete algebraic Riccati equation."""
+    import scipy.linalg as sla
+
     return sla.solve_discrete_are(A, B, Q, R)
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import heapq
 
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
 
 
 def unit_rows(F: np.ndarray) -> np.ndarray:
@@ -41,6 +40,8 @@ def lyapunov_metric(maps: list[np.ndarray]) -> np.ndarray:
     among the Lyapunov solutions ``M_m' P_m M_m - P_m = -I`` of the stable maps and their
     normalized sum, the one with the least ``max_m ||M_m||_P``; the identity when no map is
     stable. (Only a heuristic for the template's weights and axes; nothing relies on it.)"""
+    from scipy.linalg import solve_discrete_lyapunov
+
     n = maps[0].shape[0]
     cands = [np.eye(n)]
     for M in maps:

@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.spatial import HalfspaceIntersection, QhullError
 
 from .adaptive import adaptive_fixed_point, default_cap
 from .directions import unit_rows
@@ -49,6 +48,8 @@ class InvariantSet:
 def _with_vertices(P: Polytope) -> Polytope:
     """Enumerate vertices once in low dimension so later support queries are exact and cheap
     (straight from Qhull when the origin is interior, the case of every template set here)."""
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
     if P.dim > 3:
         return P
     if P.dim >= 2 and np.min(P.b) > 1e-12 * max(1.0, float(np.max(np.abs(P.b)))):

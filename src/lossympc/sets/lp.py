@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import LossyMPCError
 
@@ -66,6 +65,8 @@ def support_lp(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> np.ndarray:
 
 def support_points(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Support values and maximizers (rows; NaN where there is none) for every row of ``D``."""
+    import scipy.sparse as sp
+
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
     D = np.atleast_2d(np.asarray(D, dtype=float))
@@ -107,6 +108,8 @@ def support_duals(A: np.ndarray, b: np.ndarray, D: np.ndarray) -> tuple[np.ndarr
     a reusable, certifiable bound (the policy iteration of ``policy.py``). Raises
     :class:`LPError` when some direction is unbounded or ``P`` is empty.
     """
+    import scipy.sparse as sp
+
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
     D = np.atleast_2d(np.asarray(D, dtype=float))
@@ -134,6 +137,8 @@ def local_support_duals(
     system: the bounds stay sound, at a fraction of the LP size. With ``return_x`` the
     maximizers (``(k, n)``) come third.
     """
+    import scipy.sparse as sp
+
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
     D = np.atleast_2d(np.asarray(D, dtype=float))

@@ -28,7 +28,6 @@ import time
 from typing import Any
 
 import numpy as np
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from .polytope import Polytope
 from .support import LinearSum
@@ -42,6 +41,8 @@ CERT_METHOD = "vertices (2-D, exact)"
 def polygon(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """``(A, b, V)`` of the convex hull of 2-D points: unit outer normals ``A`` (k, 2),
     offsets ``b`` (k,), vertices ``V`` counter-clockwise; ``None`` when the hull is flat."""
+    from scipy.spatial import ConvexHull, QhullError
+
     P = np.asarray(points, dtype=float)
     if P.ndim != 2 or P.shape[1] != 2 or len(P) < 3:
         return None
@@ -200,6 +201,8 @@ def rpi_certificate_planar(
 def _halfspace_vertices(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     """Vertices of ``{A x <= b}`` (origin interior, bounded) by one Qhull call; None on
     trouble (then the caller takes the LP path)."""
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
     try:
         V = HalfspaceIntersection(np.hstack([A, -b[:, None]]), np.zeros(2)).intersections
     except QhullError:

@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from .polytope import EmptySetError, Polytope, UnboundedSetError
 from .zonotope import Zonotope
@@ -103,6 +102,8 @@ def _next_color(ax: Any) -> Any:
 
 def _ordered_polygon(V: np.ndarray) -> np.ndarray:
     """Hull vertices of planar points (2 columns), sorted by angle about their centroid."""
+    from scipy.spatial import ConvexHull
+
     H = V[ConvexHull(V).vertices]
     c = H.mean(axis=0)
     return H[np.argsort(np.arctan2(H[:, 1] - c[1], H[:, 0] - c[0]))]
@@ -110,6 +111,8 @@ def _ordered_polygon(V: np.ndarray) -> np.ndarray:
 
 def _facets_3d(V: np.ndarray) -> list[np.ndarray]:
     """Facets of the hull of 3-D points as polygons (coplanar triangles merged)."""
+    from scipy.spatial import ConvexHull
+
     hull = ConvexHull(V)
     scale = max(1.0, float(np.abs(V).max()))
     keys = np.round(hull.equations / np.array([1, 1, 1, scale]), 7)

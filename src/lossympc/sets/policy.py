@@ -24,12 +24,14 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .lp import LPError, local_support_duals, support_duals
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 
 @dataclass
@@ -83,6 +85,9 @@ def _howard(Lam: sp.csr_matrix, r: np.ndarray, c_hint: np.ndarray, max_iter: int
     """Least fixed point of ``c -> max_m (Lam_m c + r_m)`` by Howard's policy iteration on the
     max (``Lam`` sparse ``(M k, k) >= 0``, block ``m`` = rows ``m k .. m k + k - 1``; ``r``
     ``(M, k)``); None when a policy met has no finite fixed point (spectral radius >= 1)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
     M, k = r.shape
     rows = np.arange(k)
     vals = (Lam @ c_hint).reshape(M, k) + r
@@ -245,6 +250,8 @@ def policy_fixed_point(
     max_rounds : LP rounds at most; growth_limit: stop (not converged) once ``c`` exceeds
         this factor of its start.
     """
+    import scipy.sparse as sp
+
     t0 = time.perf_counter()
     F = np.asarray(F, dtype=float)
     k = F.shape[0]

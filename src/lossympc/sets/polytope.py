@@ -9,13 +9,15 @@ operation works inside it. A polytope is immutable.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from ..errors import LossyMPCError
 from .lp import chebyshev_ball, support_lp, support_points
+
+if TYPE_CHECKING:
+    from scipy.spatial import ConvexHull
 
 #: relative tolerance used for geometric decisions (rank, redundancy, containment)
 TOL = 1e-9
@@ -85,6 +87,8 @@ def _hull_h(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ineq_b = np.array([zmax, -zmin]) + ineq_A @ mean
         verts = np.vstack([mean + U[:, 0] * zmin, mean + U[:, 0] * zmax])
     else:
+        from scipy.spatial import ConvexHull  # (here: a point or a segment needs no Qhull)
+
         hull = ConvexHull(Z)
         G, g = hull.equations[:, :-1], -hull.equations[:, -1]
         ineq_A = G @ U.T
@@ -215,6 +219,8 @@ class Polytope:
         return self._vertices
 
     def _compute_vertices(self) -> np.ndarray:
+        from scipy.spatial import HalfspaceIntersection, QhullError
+
         A, b, n = self.A, self.b, self.dim
         centre, radius = chebyshev_ball(A, b)
         if radius == -np.inf:
@@ -326,6 +332,8 @@ class Polytope:
 
     def volume(self) -> float:
         """Lebesgue measure (0 for flat sets)."""
+        from scipy.spatial import ConvexHull
+
         if not self.is_full_dimensional():
             return 0.0
         if self.dim == 1:
@@ -519,6 +527,8 @@ def _extreme_points_in_hull(
         return X[[int(np.argmin(t)), int(np.argmax(t))]]
 
     def hull_of(X: np.ndarray) -> ConvexHull:
+        from scipy.spatial import ConvexHull, QhullError
+
         Z = (X - p0) @ U
         try:
             return ConvexHull(Z)

@@ -22,7 +22,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import HalfspaceIntersection, QhullError
 
 from ..errors import LossyMPCError
 from .lp import support_lp
@@ -115,6 +114,8 @@ def merge_directions(F: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
 def template_support(F: np.ndarray, c: np.ndarray, G: np.ndarray) -> np.ndarray:
     """Support of ``{x : F x <= c}`` in the rows of ``G``: exact vertices for n <= 3
     when the origin is interior, one batched LP otherwise."""
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
     n = F.shape[1]
     if n <= 3 and np.min(c) > 1e-12 * max(1.0, float(np.max(np.abs(c)))):
         try:
@@ -191,6 +192,7 @@ def proven_support(F: np.ndarray, c: np.ndarray, G: np.ndarray) -> tuple[np.ndar
     Dimension <= 3 with the origin interior; otherwise everything goes to the LP.
     """
     from scipy.optimize import nnls
+    from scipy.spatial import HalfspaceIntersection, QhullError
 
     n = F.shape[1]
     if n > 3 or np.min(c) <= 0:

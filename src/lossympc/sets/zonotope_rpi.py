@@ -24,14 +24,16 @@ computed (a zonotope with ``n·s`` generators has up to ``2 C(n·s, n-1)`` facet
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from .invariant import InvariantSet, as_zonotope
 from .template import Certificate, NoInvariantSetError
 from .zonotope import Zonotope
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 _EPS = np.finfo(float).eps
 
@@ -60,6 +62,8 @@ def zonotope_containment_margin(
     float
         ``1 - ρ - e/σ`` (dimensionless; ``-inf`` when ``G`` has rank < n).
     """
+    import scipy.sparse as sp
+
     Gam = sp.csr_matrix(Gamma)
     H = np.asarray(H, dtype=float)
     G = np.asarray(G, dtype=float)
@@ -249,6 +253,8 @@ def mrpi_zonotope(
 def _generator_map(lam: np.ndarray, Gam_k: np.ndarray, k: int, p: int, s: int) -> sp.csr_matrix:
     """``Γ`` (s p × (s p + p)): columns are the generators of ``Φ Z ⊕ W`` (``Φ·`` block
     ``0..s-1``, then W's), rows Z's generator blocks."""
+    import scipy.sparse as sp
+
     rows, cols, vals = [], [], []
     eye = np.arange(p)
     for i in range(s - 1):  # Φ λ_i G_i = (λ_i / λ_{i+1}) · (λ_{i+1} G_{i+1})
