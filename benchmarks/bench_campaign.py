@@ -34,9 +34,11 @@ same process, with the 1-minute load average beside it (the machine is shared).
    the speed-ups are also given over the pairs in which less than 1 % was taken.
 4. ``phases``: seconds per phase of ``simulate --workers W`` (benchmarks/profile_simulate.py
    in a subprocess), empty design cache and cached.
+5. ``cli-ab``: the ``cli`` command with a cached design, this code against another
+   checkout's (``--ab-pythonpath OTHER/src``), interleaved over ``--ab-pairs`` pairs.
 
     .venv/bin/python benchmarks/bench_campaign.py [--episodes 10000] [--workers 2] [--out F]
-        [--parts loop,cli,workers,phases]
+        [--parts loop,cli,workers,phases,cli-ab] [--ab-pythonpath OTHER/src]
 """
 
 from __future__ import annotations
@@ -218,6 +220,45 @@ def bench_cli(scenario: str, overrides: list[str], episodes: int, tmp: Path) -> 
               f"{lim:.0f}/s; CPU {cpu:.2f} s = "
               f"{row['cpu_fraction_of_limit']:.1%}; {row['design_line']}; "
               f"load {row['load_average']}; stolen by the host {_fmt_s(stolen)}", flush=True)
+    return out
+
+
+def bench_cli_ab(scenario: str, overrides: list[str], episodes: int, tmp: Path,
+                 other: str, pairs: int) -> dict[str, Any]:
+    """``simulate --episodes N --workers 1`` with a cached design, this code against the
+    code at ``other`` (a ``PYTHONPATH``: another checkout's ``src``), in alternating order
+    over ``pairs`` pairs; each side's design cache is warmed by one untimed run first.
+    Wall clock from ``exec`` to exit; medians, ranges, and the median of the pairwise
+    differences (this minus other)."""
+    exe = str(Path(sys.executable).with_name("lossympc"))
+    here = str(Path(__file__).resolve().parents[1] / "src")
+    sides = {"this": here, "other": other}
+    sets = [a for o in overrides for a in ("--set", o)]
+    times: dict[str, list[float]] = {k: [] for k in sides}
+
+    def run(side: str, folder: Path) -> float:
+        env = dict(os.environ, PYTHONPATH=sides[side],
+                   LOSSYMPC_CACHE_DIR=str(tmp / f"cache-ab-{side}"))  # fmt: skip
+        cmd = [exe, "simulate", scenario, *sets, "--out", str(folder), "--episodes",
+               str(episodes), "--workers", "1"]  # fmt: skip
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+        return time.perf_counter() - t0
+
+    for side in sides:  # the design cache of each side, and the page cache
+        run(side, tmp / f"ab-warm-{side}")
+    for r in range(pairs):
+        for side in ("this", "other") if r % 2 == 0 else ("other", "this"):
+            times[side].append(run(side, tmp / f"ab-{side}-{r}"))
+    diffs = [a - b for a, b in zip(times["this"], times["other"], strict=True)]
+    out = {"other_pythonpath": other, "episodes": episodes, "pairs": pairs,
+           "seconds": times, "median_s": {k: float(np.median(v)) for k, v in times.items()},
+           "median_difference_s": float(np.median(diffs)),
+           "this_faster_in": sum(d < 0 for d in diffs)}  # fmt: skip
+    print(f"cli A/B, cached design, {pairs} pairs: this {out['median_s']['this']:.3f} s "
+          f"{_rng(times['this'])}, other ({other}) {out['median_s']['other']:.3f} s "
+          f"{_rng(times['other'])}; this - other, median {out['median_difference_s']:+.3f} s; "
+          f"this faster in {out['this_faster_in']} of {pairs}", flush=True)  # fmt: skip
     return out
 
 
@@ -417,7 +458,10 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--worker-pairs", type=int, default=5,
                     help="interleaved pairs of workers=1 / workers=W campaigns")
-    ap.add_argument("--parts", default="loop,cli,workers")  # and "phases"
+    ap.add_argument("--parts", default="loop,cli,workers")  # and "phases", "cli-ab"
+    ap.add_argument("--ab-pythonpath", default=None,
+                    help="the 'cli-ab' part: the src folder of the code to compare with")
+    ap.add_argument("--ab-pairs", type=int, default=12, help="pairs of the 'cli-ab' part")
     ap.add_argument("--out", default=None)
     ap.add_argument("--phase-workers", default="1,2",
                     help="--workers values for the 'phases' part")
@@ -443,6 +487,11 @@ def main() -> None:
                     print(f"cli, {label}, against the Python controller's limits: "
                           f"{row['fraction_of_python_total_limit']:.1%} (controller-bound), "
                           f"{row['fraction_of_python_limit']:.1%} (median step)", flush=True)
+        if "cli-ab" in parts:
+            if not args.ab_pythonpath:
+                ap.error("--parts cli-ab needs --ab-pythonpath (another checkout's src)")
+            res["cli_ab"] = bench_cli_ab(args.scenario, args.overrides, args.episodes,
+                                         Path(tmp), args.ab_pythonpath, args.ab_pairs)  # fmt: skip
         if "phases" in parts:
             res["phases"] = bench_phases(args.scenario, args.overrides, args.episodes,
                                          [int(w) for w in args.phase_workers.split(",")],
