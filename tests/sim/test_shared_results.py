@@ -163,6 +163,31 @@ def test_a_pool_chunk_sends_only_strings_and_summary(runner, monkeypatch):
     assert (shared.arrays["episode"][7:] == -1).all()
 
 
+def test_a_numeric_array_a_child_sent_is_placed_in_its_shared_rows():
+    """``put`` sends a numeric array that is not its shared rows rather than lose it; the
+    parent's ``collect`` copies it into those rows (the merge reads the shared arrays
+    only: before, it was returned but its rows kept what they held), and refuses one of
+    another dtype with a CampaignError naming the chunk."""
+    shared = SharedResults(_layout(), 6)
+    rng = np.random.default_rng(5)
+    chunk = _chunk(2, 5, rng)
+    rows = shared.arrays["ok"][2:5]
+    rows[...] = chunk["ok"]
+    chunk["ok"] = rows  # written in place; x and episode are copies: sent
+    sent, order = shared.put(2, 5, chunk)
+    assert set(sent) == {"x", "episode", "status"}
+    pool = campaign._LocalPool.__new__(campaign._LocalPool)
+    pool.shared = shared
+    arrays, _ = pool.collect(0, 2, 5, (sent, None, order), shared.arrays)
+    for k in ("x", "ok", "episode"):
+        assert np.shares_memory(arrays[k], shared.arrays[k]), k
+        np.testing.assert_array_equal(shared.arrays[k][2:5], chunk[k], err_msg=k)
+    assert (shared.arrays["episode"][[0, 1, 5]] == -1).all()
+    sent["x"] = sent["x"].astype(np.float32)
+    with pytest.raises(campaign.CampaignError, match="chunk 0 from a worker: its 'x' is float32"):
+        pool.collect(0, 2, 5, (sent, None, order), shared.arrays)
+
+
 def test_a_chunk_run_into_the_whole_result_writes_its_rows_only(runner):
     """``_ChunkRunner(..., into=full)``: the chunk's numeric arrays are views of its rows of
     ``full`` (written there by the episode loop), with the values of a run into new arrays;
@@ -218,6 +243,7 @@ def test_the_merge_takes_the_campaign_arrays_as_they_are(runner):
     for v in full.values():
         v.flags.writeable = False
     ds, summary = campaign._merge(parts, 6, runner.scenario, runner.design, 5, full)
+    assert np.shares_memory(ds["x"].values, full["x"])  # taken as it is, not stacked anew
     want, _ = runner(5, 0, 6)
     for k in ("x", "u", "xhat"):
         np.testing.assert_array_equal(ds[k].values, want[k], err_msg=k)

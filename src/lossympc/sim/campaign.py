@@ -113,7 +113,7 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -681,9 +681,14 @@ class _LocalPool:
         ``full`` (:func:`_placed`), as the merge wants them."""
         sent, summary, order = reply
         arrays = _strings_as_text(sent)
-        if order is not None:
-            return self.shared.take(start, stop, arrays, order), summary
-        return _placed(full, start, stop, arrays, f"chunk {j} from a worker"), summary
+        what = f"chunk {j} from a worker"
+        if order is None:
+            return _placed(full, start, stop, arrays, what), summary
+        # a numeric array the child sent although it has shared rows (SharedResults.put:
+        # sent, not lost) is copied into them too: the merge reads full only
+        stray = [k for k in sent if k in full]
+        return _placed(full, start, stop, self.shared.take(start, stop, arrays, order), what,
+                       stray), summary  # fmt: skip
 
     def close(self, error: bool = False) -> None:
         """Stop the pool and reap its children. After an ``error`` (Ctrl-C, a failed chunk)
@@ -1212,16 +1217,17 @@ def _merge(
 
 def _placed(
     full: Mapping[str, np.ndarray], start: int, stop: int, arrays: Mapping[str, np.ndarray],
-    what: str,
+    what: str, names: Iterable[str] | None = None,
 ) -> dict[str, np.ndarray]:  # fmt: skip
     """A chunk that arrived as arrays of its own (read back by ``--resume``, sent by a
     spawned child) joins those written in place: its numeric arrays copied into rows
     ``start .. stop-1`` of ``full`` (the campaign's arrays; none: kept as they are) and
-    replaced by those rows. An array missing or of another dtype or shape is a
-    :class:`CampaignError` naming ``what`` (the chunk)."""
+    replaced by those rows (``names``: only those of ``full``'s arrays; default all). An
+    array missing or of another dtype or shape is a :class:`CampaignError` naming ``what``
+    (the chunk)."""
     got = dict(arrays)
-    for k, whole in full.items():
-        rows, a = whole[start:stop], arrays.get(k)
+    for k in full if names is None else names:
+        rows, a = full[k][start:stop], arrays.get(k)
         if a is None or a.dtype != rows.dtype or a.shape != rows.shape:
             have = "none" if a is None else f"{a.dtype} {a.shape}"
             raise CampaignError(

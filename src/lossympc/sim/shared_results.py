@@ -115,5 +115,7 @@ class SharedResults:
         self, start: int, stop: int, sent: Mapping[str, Any], order: tuple[str, ...]
     ) -> dict[str, Any]:
         """In the parent, once the child's reply arrived: the chunk's arrays in ``order``,
-        rows ``start .. stop-1`` of the shared arrays (views) or what was ``sent``."""
+        rows ``start .. stop-1`` of the shared arrays (views) or what was ``sent`` (a sent
+        numeric array is then copied into its rows by the caller,
+        ``campaign._LocalPool.collect``: the merge reads the shared arrays only)."""
         return {k: sent[k] if k in sent else self.arrays[k][start:stop] for k in order}
