@@ -175,8 +175,8 @@ def test_the_plant_and_start_are_fixed_when_the_runner_is_built(monkeypatch):
     both loops, and a replaced ``x0`` was broadcast by the Python loop but refused by the
     compiled one."""
     monkeypatch.setenv("LOSSYMPC_ENGINE", "auto")
-    sc, design = CASES["coupled-4-state"]()
-    writeable = {k: getattr(sc, k).flags.writeable for k in ("A", "B", "C", "x0")}
+    sc, design = CASES["coupled-4-state"]()  # (a loaded scenario's arrays are read-only)
+    sc = dataclasses.replace(sc, **{k: np.array(getattr(sc, k)) for k in ("A", "B", "C", "x0")})
     runner = EpisodeRunner(sc, design)
     want = EpisodeRunner(sc, design).run_many(3, range(5))
     for name in _FIXED:
@@ -185,7 +185,9 @@ def test_the_plant_and_start_are_fixed_when_the_runner_is_built(monkeypatch):
             setattr(runner, name, value * 2.0)
         with pytest.raises(ValueError, match="read-only"):
             value[...] = 0.0
-    assert {k: getattr(sc, k).flags.writeable for k in writeable} == writeable
+    for k in ("A", "B", "C", "x0"):  # the caller's arrays: still writeable, not shared
+        assert getattr(sc, k).flags.writeable and not np.shares_memory(getattr(sc, k),
+                                                                       getattr(runner, k)), k
     np.testing.assert_array_equal(runner.xhat0, np.asarray(sc.x0) - runner.e0)
     got = runner.run_many(3, range(5))
     assert runner.engine == "compiled"
@@ -270,19 +272,23 @@ def test_the_kernel_records_the_codes_it_is_given_at_run_time(monkeypatch):
     from lossympc.network.buffer import Source
     from lossympc.sim import linear
 
-    sc, design = _wild_nominal()
-    _, want = _run(sc, design, "python", monkeypatch)
-    assert (want["status"] == "infeasible (theta-only constraint)").any()
-    assert {"new", "buffer", "terminal", "none"} <= set(want["u_source"].ravel())
+    cases = {"nominal-wild": _wild_nominal(), "output-feedback-tube": ALL_CASES[
+        "output-feedback-tube"]()}  # the second one applies zero inputs on losses
+    wants = {name: _run(sc, design, "python", monkeypatch)[1]
+             for name, (sc, design) in cases.items()}  # fmt: skip
+    assert (wants["nominal-wild"]["status"] == "infeasible (theta-only constraint)").any()
+    reached = set().union(*(set(w["u_source"].ravel()) for w in wants.values()))
+    assert reached == {s.value for s in Source}  # every source code is recorded somewhere
     members = list(Source)
     monkeypatch.setattr(compiled_loop, "THETA_CODE", compiled_loop.THETA_CODE + 7)
     monkeypatch.setattr(linear, "_SOURCE_CODE", {s: len(members) - 1 - i
                                                  for i, s in enumerate(members)})  # fmt: skip
     monkeypatch.setattr(linear, "_SOURCE_NAMES",
                         np.array([s.value for s in reversed(members)], dtype="<U8"))  # fmt: skip
-    runner, got = _run(sc, design, "auto", monkeypatch)
-    assert runner.engine == "compiled"
-    _assert_bits(got, want, "codes given at run time")
+    for name, (sc, design) in cases.items():
+        runner, got = _run(sc, design, "auto", monkeypatch)
+        assert runner.engine == "compiled", name
+        _assert_bits(got, wants[name], f"{name}: codes given at run time")
 
 
 def test_runners_the_kernel_does_not_cover_keep_the_python_loop(monkeypatch):
