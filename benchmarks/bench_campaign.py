@@ -256,8 +256,9 @@ def bench_cli_ab(scenario: str, overrides: list[str], episodes: int, tmp: Path,
            "median_difference_s": float(np.median(diffs)),
            "this_faster_in": sum(d < 0 for d in diffs)}  # fmt: skip
     print(f"cli A/B, cached design, {pairs} pairs: this {out['median_s']['this']:.3f} s "
-          f"{_rng(times['this'])}, other ({other}) {out['median_s']['other']:.3f} s "
-          f"{_rng(times['other'])}; this - other, median {out['median_difference_s']:+.3f} s; "
+          f"{_rng(_span(times['this']))}, other ({other}) {out['median_s']['other']:.3f} s "
+          f"{_rng(_span(times['other']))}; this - other, median "
+          f"{out['median_difference_s']:+.3f} s; "
           f"this faster in {out['this_faster_in']} of {pairs}", flush=True)  # fmt: skip
     return out
 
@@ -444,6 +445,10 @@ def _fmt_s(v: float | None) -> str:
     return "unknown" if v is None else f"{v:.2f} s"
 
 
+def _span(v: list[float]) -> list[float]:
+    return [min(v), max(v)]
+
+
 def _rng(r: list[float]) -> str:
     return f"[{r[0]:.2f}-{r[1]:.2f}]"
 
@@ -469,6 +474,8 @@ def main() -> None:
                     help="PYTHONPATH of the code the 'phases' part profiles (default: this)")
     args = ap.parse_args()
     parts = set(args.parts.split(","))
+    if "cli-ab" in parts and not args.ab_pythonpath:
+        ap.error("--parts cli-ab needs --ab-pythonpath (another checkout's src)")
     problem = load_problem(args.scenario, args.overrides)
     design = problem.design()
     res: dict[str, Any] = {"scenario": args.scenario, "overrides": args.overrides,
@@ -488,8 +495,6 @@ def main() -> None:
                           f"{row['fraction_of_python_total_limit']:.1%} (controller-bound), "
                           f"{row['fraction_of_python_limit']:.1%} (median step)", flush=True)
         if "cli-ab" in parts:
-            if not args.ab_pythonpath:
-                ap.error("--parts cli-ab needs --ab-pythonpath (another checkout's src)")
             res["cli_ab"] = bench_cli_ab(args.scenario, args.overrides, args.episodes,
                                          Path(tmp), args.ab_pythonpath, args.ab_pairs)  # fmt: skip
         if "phases" in parts:
