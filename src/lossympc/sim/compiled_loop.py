@@ -48,6 +48,8 @@ from typing import Any
 
 import numpy as np
 
+from lossympc.sim.linear import _record_shapes
+
 __all__ = ["CompiledLoop", "build", "engine_choice", "warm_up"]
 
 #: Status code of a theta-only constraint broken (DAQP's exit flags are small integers);
@@ -111,7 +113,7 @@ class CompiledLoop:
     """
 
     def __init__(self, runner: Any, parts: Any) -> None:
-        from lossympc.sim.linear import _SOURCE_CODE
+        from lossympc.sim.linear import _SOURCE_CODE  # (read at each build, as names() is)
 
         self._kernel, fns = parts
         lane = runner._lanes[0]
@@ -183,16 +185,14 @@ class CompiledLoop:
         rows = slice(start, start + b)
         dr = slice(0, b)
         n, m, p = self.n, self.m, self.ny if self.ny else self.n
-        x0, xhat0 = self.x0, self.xhat0
+        x0, xhat0 = self.x0, self.xhat0  # (copies made at the build, of the checked sizes)
         # the kernel addresses these by pointer: their layout is checked here, every call,
         # against the records run_many allocates (one list of shapes for both loops)
-        from lossympc.sim.linear import _record_shapes
-
         shapes = _record_shapes(b, steps, n, m, p)
         f8, b1 = np.dtype(np.float64), np.dtype(np.bool_)
         arrays = [(out[k][rows], *shapes[k]) for k in _KERNEL_RECORDS]
-        arrays += [(draws.w[dr], (b, steps, n), f8), (x0, (n,), f8), (xhat0, (n,), f8),
-                   (draws.s_ok[dr], (b, steps), b1), (draws.a_ok[dr], (b, steps), b1)]  # fmt: skip
+        arrays += [(draws.w[dr], (b, steps, n), f8), (draws.s_ok[dr], (b, steps), b1),
+                   (draws.a_ok[dr], (b, steps), b1)]  # fmt: skip
         if self.ny:
             arrays.append((draws.v[dr], (b, steps, p), f8))
         if not all(a.shape == shape and a.flags.c_contiguous and a.dtype == dtype
