@@ -229,7 +229,8 @@ def bench_cli_ab(scenario: str, overrides: list[str], episodes: int, tmp: Path,
     code at ``other`` (a ``PYTHONPATH``: another checkout's ``src``), in alternating order
     over ``pairs`` pairs; each side's design cache is warmed by one untimed run first.
     Wall clock from ``exec`` to exit; medians, ranges, and the median of the pairwise
-    differences (this minus other)."""
+    differences (this minus other). The two codes' ``episodes.nc`` are compared bit for bit
+    (timings aside): a difference stops the benchmark."""
     exe = str(Path(sys.executable).with_name("lossympc"))
     here = str(Path(__file__).resolve().parents[1] / "src")
     sides = {"this": here, "other": other}
@@ -250,6 +251,12 @@ def bench_cli_ab(scenario: str, overrides: list[str], episodes: int, tmp: Path,
     for r in range(pairs):
         for side in ("this", "other") if r % 2 == 0 else ("other", "this"):
             times[side].append(run(side, tmp / f"ab-{side}-{r}"))
+    # the answers: both codes' episodes, bit for bit (the clocks aside)
+    ours, theirs = load_results(tmp / "ab-this-0")[0], load_results(tmp / "ab-other-0")[0]
+    differ = [k for k in ours.data_vars if k not in ("solve_time", "step_time")
+              and not _same_bits(ours[k].values, theirs[k].values)]  # fmt: skip
+    if differ or sorted(ours.data_vars) != sorted(theirs.data_vars):
+        raise AssertionError(f"cli A/B: the two codes' episodes.nc differ in {differ}")
     diffs = [a - b for a, b in zip(times["this"], times["other"], strict=True)]
     out = {"other_pythonpath": other, "episodes": episodes, "pairs": pairs,
            "seconds": times, "median_s": {k: float(np.median(v)) for k, v in times.items()},
