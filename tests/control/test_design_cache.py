@@ -170,6 +170,7 @@ def test_cached_design_equals_a_fresh_one_field_by_field(tmp_path, overrides):
     assert again.design is not first.design
     _same(first.design, again.design)  # exactly what was stored, timings included
     fresh = design_mod.design_from_scenario(sc)
+    fresh.limit_hrep()  # what the cache computes before it stores a design (its runs' E + S)
     _same(fresh, again.design, skip_seconds=True)
     assert fresh.to_json_dict().keys() == again.design.to_json_dict().keys()
 
@@ -248,3 +249,33 @@ def test_cache_dir_env_and_default(monkeypatch, tmp_path):
     monkeypatch.delenv(dc.CACHE_ENV)
     default = dc.cache_dir()
     assert default.name == "designs" and "lossympc" in default.parts
+
+
+def test_a_cached_design_brings_its_limit_set_along(tmp_path, monkeypatch):
+    """The outer bound of E + S the results check against (LPs from 3 states up: ~1-2.5 s
+    for a 4-state design) is computed when the design is stored, so a run whose design
+    comes from the cache computes no support: on the coupled 4-state plant a summary then
+    runs with every support call refused, and gives what a fresh design gives. Before, each
+    process computed it again on its first summary."""
+    import pandas as pd
+    from campaign_checks import coupled_problem
+
+    from lossympc.sets.polytope import Polytope
+    from lossympc.sim.linear import EpisodeRunner
+    from lossympc.sim.results import summary_from_arrays
+
+    sc = coupled_problem().scenario
+    dc.cached_design(sc, folder=tmp_path)
+    again = dc.cached_design(sc, folder=tmp_path)
+    assert again.hit
+    fresh = design_mod.design_from_scenario(sc)
+    arrays = EpisodeRunner(sc, fresh).run_many(0, range(3))
+    want = summary_from_arrays(arrays, sc, fresh, 0)
+
+    def refused(self, D):  # noqa: ARG001
+        raise AssertionError("a support computed on the run's path")
+
+    monkeypatch.setattr(Polytope, "support", refused)
+    got = summary_from_arrays(arrays, sc, again.design, 0)
+    pd.testing.assert_frame_equal(got, want)
+

@@ -135,6 +135,7 @@ def test_the_limit_set_is_computed_once_per_design(problem, design, monkeypatch)
     from lossympc.sim.results import dataset_from_arrays, summary_from_arrays
 
     fresh = copy.deepcopy(design)  # other set objects: nothing cached for them yet
+    fresh._limit = None  # (a copy would bring along what the design computed before)
     parts = [fresh.sets["E"].set, fresh.sets["S"].set]
     calls = []
     cls = type(parts[0])

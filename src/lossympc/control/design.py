@@ -50,6 +50,37 @@ class DesignError(LossyMPCError, ValueError):
 SCHEMES = ("dropout-output-feedback", "tube", "output-feedback-tube", "nominal")
 
 
+
+def tube_name(design: Any) -> str:
+    """The set a run's deviation is checked against in the results of ``design`` (anything
+    with ``scheme`` and ``sets``): ``"Z"`` for tube MPC, ``"S"`` where it has one, else
+    ``""``."""
+    return "Z" if design.scheme == "tube" else ("S" if "S" in design.sets else "")
+
+
+def limit_hrep(design: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(H, h)``: the facet normals of ``design``'s E and tube (:func:`tube_name`) stacked,
+    and the sum of their supports in them: an outer bound of ``E ⊕ tube``, the set the
+    results check ``x - x̄`` against; None where the design has neither. Computed once and
+    kept on the design (attribute ``_limit``, with the sets it came from): in more than two
+    dimensions the supports are LPs (~1-2.5 s for a 4-state design's E and S), and a design
+    from the cache brings them along (:func:`~lossympc.control.design_cache.cached_design`
+    computes them before it stores one)."""
+    parts = [design.sets[k].set for k in ("E", tube_name(design)) if k and k in design.sets]
+    if not parts:
+        return None
+    hit = getattr(design, "_limit", None)
+    if hit is not None and len(hit[0]) == len(parts) and all(
+        a is b for a, b in zip(hit[0], parts, strict=True)
+    ):
+        return hit[1]
+    H = np.vstack([np.asarray(P.A, float) for P in parts])
+    h = np.asarray(sum(np.asarray(P.support(H), float) for P in parts))
+    H.setflags(write=False)
+    h.setflags(write=False)
+    design._limit = (tuple(parts), (H, h))
+    return H, h
+
 @dataclass
 class Design:
     """Everything the online controller needs, with certificates."""
@@ -69,6 +100,19 @@ class Design:
     X: Polytope | None = None
     U: Polytope | None = None
     info: dict = field(default_factory=dict)
+    #: :meth:`limit_hrep`'s result with the sets it was computed from, kept with the design
+    #: (the design cache stores it too)
+    _limit: Any = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def tube_name(self) -> str:
+        """The set a run's deviation is checked against in the results (:func:`tube_name`)."""
+        return tube_name(self)
+
+    def limit_hrep(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The outer bound of ``E ⊕ tube`` the results check against, computed once and
+        kept with the design (:func:`limit_hrep`)."""
+        return limit_hrep(self)
 
     @property
     def tube(self) -> Polytope | Zonotope | None:

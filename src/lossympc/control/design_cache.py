@@ -313,6 +313,9 @@ def cached_design(
     if design is not None:
         return CachedDesign(design, True, key, path, time.perf_counter() - t0)
     design = design_fn(scenario)
+    limit = getattr(design, "limit_hrep", None)
+    if limit is not None:
+        limit()  # the runs' outer bound of E + tube, stored with the design (LPs in 3-D and up)
     try:
         blob = _encode(key, inputs, design)
         _decode(blob, key)  # only what loads back is stored

@@ -280,30 +280,6 @@ class _HRep:
         self.A, self.b = A, b
 
 
-#: ``_limit_set`` of the last few designs: ``{ids of the parts: (the parts, (H, h))}``; the
-#: parts are kept, so their ids cannot be reused while an entry lives.
-_LIMIT_CACHE: dict[tuple[int, ...], tuple[tuple[Any, ...], tuple[np.ndarray, np.ndarray]]] = {}
-
-
-def _limit_set(parts: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
-    """``(H, h)``: the facet normals of every part stacked, and the sum of the parts'
-    supports in them (an outer bound of their Minkowski sum). Computed once per design: a
-    campaign asks for it for every chunk's summary and for the merged dataset, and in more
-    than two dimensions the supports are LPs (~1 s for a 4-state design's E and S)."""
-    key = tuple(id(P) for P in parts)
-    hit = _LIMIT_CACHE.get(key)
-    if hit is not None and all(a is b for a, b in zip(hit[0], parts, strict=True)):
-        return hit[1]
-    H = np.vstack([np.asarray(P.A, float) for P in parts])
-    h = np.asarray(sum(np.asarray(P.support(H), float) for P in parts))
-    H.setflags(write=False)
-    h.setflags(write=False)
-    while len(_LIMIT_CACHE) >= 8:
-        _LIMIT_CACHE.pop(next(iter(_LIMIT_CACHE)))
-    _LIMIT_CACHE[key] = (tuple(parts), (H, h))
-    return H, h
-
-
 _STACKED = (*_STEP_VARS, "x_final", "xhat_final")
 
 
@@ -362,6 +338,8 @@ def _dataset_parts(
     arrays: Mapping[str, np.ndarray], scenario: Any, design: Any, seed: int
 ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """``(data_vars, coords, attrs)`` of the ``episodes.nc`` dataset of ``arrays``."""
+    from lossympc.control.design import limit_hrep, tube_name
+
     if arrays["x"].shape[0] == 0:
         raise ResultsError("no episodes to store")
     _, steps, n = arrays["x"].shape
@@ -408,7 +386,7 @@ def _dataset_parts(
             "standard_name": "time", "long_name": "time since the episode's start (k dt)",
             "units": "s"})  # fmt: skip
     sets = design.sets
-    tube_name = "Z" if design.scheme == "tube" else ("S" if "S" in sets else "")
+    tube = tube_name(design)
     attrs: dict[str, Any] = {
         "title": "lossympc closed-loop episodes",
         "Conventions": "CF-1.8",
@@ -430,7 +408,7 @@ def _dataset_parts(
         "sensor": _json(dict(scenario.sensor)),
         "actuator": _json(dict(scenario.actuator)),
         "x0_feasible": int(bool(design.info.get("x0_feasible", True))),
-        "tube_name": tube_name,
+        "tube_name": tube,
         "sets": "",
         "stream_rule": "np.random.SeedSequence([seed, episode]).spawn(4): sensor, actuator, w, v",
     }
@@ -442,10 +420,9 @@ def _dataset_parts(
     }
     for key, inv in sets.items():
         stored[key] = (inv.set, "state")
-    parts = [sets[k].set for k in ("E", tube_name) if k and k in sets]
-    if parts:
-        H, h = _limit_set(parts)
-        stored["limit"] = (_HRep(H, h), "state")
+    limit = limit_hrep(design)  # (computed once per design, kept with it)
+    if limit is not None:
+        stored["limit"] = (_HRep(*limit), "state")
     for key, (P, col) in stored.items():
         if P is None:
             continue
